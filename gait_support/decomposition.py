@@ -1,0 +1,571 @@
+"""Decomposition of the ground-reaction force into the contributions of each action force.
+
+Anderson & Pandy 2003, §2.3, Eqs. 1–7. Per frame, with q at its value:
+
+  Eq. 1   I(q) q̈ = C(q, q̇²) + G(q) + Γ(q, q̇) + R(q) f_M + S(q) f_S
+  Eq. 4   p̈_S^α = J I⁻¹ (A f_α + Jᵀ f_S^α) + J̇q̇ [velocity only]        (J = ∂p_S/∂q, S = Jᵀ)
+  Eq. 6   min Σ |p̈_S^α|² + ε |f_S^α|²   over the enforced points' forces f_S^α
+  Eq. 7   min Σ |p̈_S^I − p̈_S|² + ε |f_S^I|²  (the inertial component)
+
+With the Delassus matrix A = J I⁻¹ Jᵀ and r_α = J I⁻¹ τ_α (+ J̇q̇), Eq. 6 gives
+f_S^α = −(A² + εI)⁻¹ A r_α. All contributors share A: one factorization per frame, all right-hand
+sides at once. ε is set relative to A's own scale (ε = δ·λ_max(A)²) so that units do not decide the
+answer; δ = 0 (the default) is the limit ε → 0⁺, the Moore–Penrose solution −A⁺ r_α: exact
+zero acceleration where it is attainable and the least-norm split of the force among a foot's
+points where more than three points on one body make it redundant. Per-foot resultants do not
+depend on δ; the split among a foot's points does.
+
+Superposition: Σ_α f_S^α + f_S^I = A⁺A f_S, the input contact force up to internal forces that no
+generalized force feels, so each foot's resultant closes to round-off when the state obeys Eq. 1.
+"""
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import cho_factor, cho_solve
+
+from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE, VELOCITY, Model)
+from .state import GaitState, StateError
+
+EVENTS = ("HS", "FF", "HO", "MO", "TO")
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Layout:
+    """The contributors of a stream, in the order of every per-frame array."""
+    model: str
+    body_weight: float
+    names: tuple[str, ...]
+    kinds: tuple[str, ...]
+    groups: tuple[str, ...]
+    sides: tuple[str, ...]
+
+    @property
+    def layout_id(self) -> int:
+        text = "\n".join(["|".join(x) for x in (self.names, self.kinds, self.groups, self.sides)])
+        return zlib.crc32(text.encode())
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def mask(self, *, kind=None, group=None, side=None) -> np.ndarray:
+        """Boolean mask of contributors matching every given attribute (each a str or a set)."""
+        def ok(val, want):
+            return True if want is None else (val in want if isinstance(want, (set, tuple, list))
+                                              else val == want)
+        return np.array([ok(k, kind) and ok(g, group) and ok(s, side)
+                         for k, g, s in zip(self.kinds, self.groups, self.sides)], dtype=bool)
+
+
+@dataclass
+class FrameResult:
+    """Support contributions of one frame. Per-contributor arrays follow ``layout``."""
+    time: float
+    layout: Layout
+    fz_right: np.ndarray  # N, vertical GRF on the right foot due to each contributor
+    fz_left: np.ndarray
+    fz_total: np.ndarray
+    com_az: np.ndarray  # m/s², vertical COM acceleration due to each contributor
+    fz_per_newton: np.ndarray  # N/N for muscles (seed Fig. 5), NaN for the rest
+    force_right: np.ndarray  # (k, 3) N, each contributor's resultant on the right foot
+    force_left: np.ndarray
+    point_forces: np.ndarray  # (k, n_enforced, 3) N; the split depends on the regularization
+    enforced_points: tuple[str, ...]
+    measured_right: np.ndarray  # (3,) N, the input contact force on each foot
+    measured_left: np.ndarray
+    events: tuple[str, ...] = ()
+    status: int = 0
+    stamp_ns: int | None = None
+
+    @property
+    def total(self) -> np.ndarray:
+        """Σ of all contributions: fz right, left, total (N)."""
+        return np.array([self.fz_right.sum(), self.fz_left.sum(), self.fz_total.sum()])
+
+    @property
+    def measured(self) -> np.ndarray:
+        return np.array([self.measured_right[2], self.measured_left[2],
+                         self.measured_right[2] + self.measured_left[2]])
+
+    @property
+    def closure_error(self) -> float:
+        """N, largest |Σ contributions − input| over right, left and total vertical GRF."""
+        return float(np.max(np.abs(self.total - self.measured)))
+
+    @property
+    def closure_error_bw(self) -> float:
+        return self.closure_error / self.layout.body_weight
+
+    def by_group(self, values: np.ndarray | None = None, side: str | None = None) -> dict:
+        """Sum ``values`` (default fz_total) by group, optionally for one side only."""
+        v = self.fz_total if values is None else values
+        out: dict[str, float] = {}
+        for x, g, s in zip(v, self.layout.groups, self.layout.sides):
+            if side is None or s == side:
+                out[g] = out.get(g, 0.0) + float(x)
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Points attached to bodies: positions and Jacobians, vectorized
+# --------------------------------------------------------------------------------------------
+class _PointSet:
+    """Points fixed in bodies. Positions and world-aligned linear Jacobians from data.J."""
+
+    def __init__(self, model: Model, bodies, locations):
+        pm = model.pin_model
+        self.joint = np.array([model.bodies[b].joint_id for b in bodies], dtype=int)
+        self.local = np.array([model.bodies[b].placement.act(np.asarray(p, float))
+                               for b, p in zip(bodies, locations)]).reshape(-1, 3)
+        # support[i, c]: coordinate c moves point i (c in the kinematic chain of its joint)
+        nv = pm.nv
+        sup = np.zeros((pm.njoints, nv), dtype=bool)
+        for j in range(1, pm.njoints):
+            for a in pm.supports[j]:
+                if a > 0:
+                    sup[j, pm.idx_vs[a]:pm.idx_vs[a] + pm.nvs[a]] = True
+        self.support = sup[self.joint]
+        self.joints_used = np.unique(self.joint)
+
+    def positions(self, data, rot: np.ndarray, trans: np.ndarray) -> np.ndarray:
+        return np.einsum("nij,nj->ni", rot[self.joint], self.local) + trans[self.joint]
+
+    def jacobians(self, J: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """(n, 3, nv): v_p = v_O + ω × p, from the WORLD-frame joint Jacobian J (6 × nv)."""
+        Jv, Jw = J[:3], J[3:]
+        # ω × p = -p × ω  →  column-wise cross product
+        cross = np.cross(Jw.T[None, :, :], pos[:, None, :])  # (n, nv, 3)
+        Jp = (Jv.T[None, :, :] + cross).transpose(0, 2, 1)
+        return Jp * self.support[:, None, :]
+
+
+def _joint_frames(model: Model, data, joints):
+    pm = model.pin_model
+    rot = np.zeros((pm.njoints, 3, 3))
+    trans = np.zeros((pm.njoints, 3))
+    rot[0] = np.eye(3)
+    for j in joints:
+        M = data.oMi[int(j)]
+        rot[j] = M.rotation
+        trans[j] = M.translation
+    return rot, trans
+
+
+# --------------------------------------------------------------------------------------------
+# Muscle paths: lengths and moment arms R(q) = −∂l/∂q from the points' Jacobians
+# --------------------------------------------------------------------------------------------
+class MusclePaths:
+    """Lengths and moment arms of all muscles of a model (fixed, conditional and moving points)."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        pts, seg_a, seg_b, seg_m = [], [], [], []
+        self.simple = []  # muscles with fixed points only: vectorized
+        self.complex = []  # muscles with conditional or moving points: per-frame Python
+        for i, m in enumerate(model.muscles):
+            if any(p.is_conditional or p.is_moving for p in m.points):
+                self.complex.append(i)
+                continue
+            self.simple.append(i)
+            base = len(pts)
+            pts.extend(m.points)
+            for k in range(len(m.points) - 1):
+                seg_a.append(base + k)
+                seg_b.append(base + k + 1)
+                seg_m.append(i)
+        self.points = _PointSet(model, [p.body for p in pts], [p.location for p in pts])
+        self.seg_a, self.seg_b = np.array(seg_a, int), np.array(seg_b, int)
+        nm = len(model.muscles)
+        self.incidence = np.zeros((nm, len(seg_a)))
+        self.incidence[np.array(seg_m, int), np.arange(len(seg_a))] = 1.0
+        # every point of complex muscles, positions computed per frame
+        cpts = [p for i in self.complex for p in model.muscles[i].points]
+        self.cpoints = _PointSet(model, [p.body for p in cpts],
+                                 [p.location for p in cpts]) if cpts else None
+        self.joints_used = np.unique(np.concatenate(
+            [self.points.joints_used] + ([self.cpoints.joints_used] if cpts else [])))
+
+    def evaluate(self, data, rot, trans, J, q: np.ndarray):
+        """Lengths (m,) and ∂l/∂q_full (m × nv_full) at the current kinematics (q: model coords)."""
+        nm, nv = len(self.model.muscles), self.model.pin_model.nv
+        lengths = np.zeros(nm)
+        dldq = np.zeros((nm, nv))
+        if self.simple:
+            pos = self.points.positions(data, rot, trans)
+            Jp = self.points.jacobians(J, pos)
+            d = pos[self.seg_b] - pos[self.seg_a]
+            L = np.linalg.norm(d, axis=1)
+            u = d / L[:, None]
+            dseg = np.einsum("si,siv->sv", u, Jp[self.seg_b] - Jp[self.seg_a])
+            lengths += self.incidence @ L
+            dldq += self.incidence @ dseg
+        if self.complex:
+            self._complex(data, rot, trans, J, q, lengths, dldq)
+        return lengths, dldq
+
+    def _complex(self, data, rot, trans, J, q, lengths, dldq):
+        model = self.model
+        ci = model.coordinate_index
+        cm = model.coordinate_map
+        for i in self.complex:
+            m = model.muscles[i]
+            P, Js = [], []
+            for p in m.points:
+                b = model.bodies[p.body]
+                if p.is_conditional:
+                    x = q[ci[p.coordinate]]
+                    if not (p.range[0] <= x <= p.range[1]):
+                        continue
+                R, t = rot[b.joint_id], trans[b.joint_id]
+                extra = None
+                if p.is_moving:
+                    x = q[ci[p.coordinate]]
+                    loc = np.array([float(f(x, 0)) for f in p.functions])
+                    dloc = np.array([float(f(x, 1)) for f in p.functions])
+                    # d p_world / d q_c (model coordinate) = R_joint · R_body · dloc
+                    extra = R @ (b.placement.rotation @ dloc)
+                else:
+                    loc = np.asarray(p.location, float)
+                local = b.placement.act(loc)
+                pos = R @ local + t
+                Jv, Jw = J[:3], J[3:]
+                sup = _support_row(model, b.joint_id)
+                Jp = (Jv + np.cross(Jw.T, pos).T) * sup[None, :]
+                if extra is not None:
+                    # add the moving point's own motion along its coordinate (full column(s))
+                    k = ci[p.coordinate]
+                    Jp = Jp + np.outer(extra, _model_to_full_column(cm, k))
+                P.append(pos)
+                Js.append(Jp)
+            for a in range(len(P) - 1):
+                d = P[a + 1] - P[a]
+                L = np.linalg.norm(d)
+                u = d / L
+                lengths[i] += L
+                dldq[i] += u @ (Js[a + 1] - Js[a])
+
+
+_SUPPORT_CACHE: dict = {}
+
+
+def _support_row(model: Model, jid: int) -> np.ndarray:
+    key = (id(model.pin_model), jid)
+    row = _SUPPORT_CACHE.get(key)
+    if row is None:
+        pm = model.pin_model
+        row = np.zeros(pm.nv)
+        for a in pm.supports[jid]:
+            if a > 0:
+                row[pm.idx_vs[a]:pm.idx_vs[a] + pm.nvs[a]] = 1.0
+        _SUPPORT_CACHE[key] = row
+    return row
+
+
+def _model_to_full_column(cm, k: int) -> np.ndarray:
+    """A full-coordinate vector that stands for a unit change of model coordinate k in a term that
+    is expressed per model coordinate (moving path points). Mapped back with T⁺ (identity rows)."""
+    v = np.zeros(cm.n_full)
+    hit = np.nonzero(cm.identity_model == k)[0]
+    if len(hit):
+        v[cm.identity_full[hit[0]]] = 1.0
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# Gait events from the contact state
+# --------------------------------------------------------------------------------------------
+class GaitEvents:
+    """HS, FF, HO, MO, TO per foot from which contact points carry load (seed Fig. 1).
+
+    HS: the foot touches down; FF: hindfoot heel and forefoot (met or toe) both down; HO: the heel
+    lifts while the forefoot stays; MO: the front of the hindfoot lifts, only the toe is down;
+    TO: the foot leaves the ground. A foot's CTO/CHS are the other foot's TO/HS.
+    """
+
+    def __init__(self):
+        self.prev: dict[str, frozenset] = {"r": frozenset(), "l": frozenset()}
+
+    def reset(self):
+        self.prev = {"r": frozenset(), "l": frozenset()}
+
+    def update(self, roles: dict[str, set]) -> tuple[str, ...]:
+        out = []
+        for foot in ("r", "l"):
+            now, before = frozenset(roles.get(foot, ())), self.prev[foot]
+            if now and not before:
+                out.append(f"HS_{foot}")
+            if _flat(now) and not _flat(before):
+                out.append(f"FF_{foot}")
+            if "heel" in before and "heel" not in now and now:
+                out.append(f"HO_{foot}")
+            if "met" in before and now and now <= {"toe"}:
+                out.append(f"MO_{foot}")
+            if before and not now:
+                out.append(f"TO_{foot}")
+            self.prev[foot] = now
+        return tuple(out)
+
+
+def _flat(roles) -> bool:
+    return "heel" in roles and ("met" in roles or "toe" in roles)
+
+
+# --------------------------------------------------------------------------------------------
+# The engine
+# --------------------------------------------------------------------------------------------
+@dataclass
+class _Columns:
+    """Index ranges of the contributor columns."""
+    muscles: slice
+    actuators: slice
+    gravity: int
+    velocity: int
+    ligaments: int
+    contact: int
+    inertial: int
+
+
+class Decomposer:
+    """Decomposes gait states of one model, frame by frame (Eqs. 1–7).
+
+    threshold_bw: a contact point is enforced (held at zero acceleration) when its vertical force
+    exceeds this fraction of body weight (seed: 1 %). regularization: δ of ε = δ·λ_max(A)² in
+    Eq. 6 (0: the ε → 0⁺ limit). rcond: eigenvalues of A below rcond·λ_max(A) count as zero.
+    """
+
+    def __init__(self, model: Model, threshold_bw: float = 0.01, regularization: float = 0.0,
+                 rcond: float = 1e-9):
+        self.model = model
+        self.threshold_bw = float(threshold_bw)
+        self.regularization = float(regularization)
+        self.rcond = float(rcond)
+        self.data = model.pin_model.createData()
+        self.paths = MusclePaths(model)
+        self.contacts = _PointSet(model, [c.body for c in model.contacts],
+                                  [c.location for c in model.contacts])
+        self.contact_index = {c.name: i for i, c in enumerate(model.contacts)}
+        self.contact_foot = np.array([c.foot for c in model.contacts])
+        self.contact_role = [c.role for c in model.contacts]
+        self.events = GaitEvents()
+        self._joints = np.unique(np.concatenate([self.paths.joints_used, self.contacts.joints_used,
+                                                 np.array([0])]))
+        self._maps: dict = {}
+        nm, na = len(model.muscles), len(model.actuators)
+        self.cols = _Columns(slice(0, nm), slice(nm, nm + na), nm + na, nm + na + 1, nm + na + 2,
+                             nm + na + 3, nm + na + 4)
+        self.k = nm + na + 5
+        self.layout = Layout(
+            model.name, model.body_weight,
+            names=model.muscle_names + model.actuator_names
+            + ("gravity", "velocity", "ligaments", "contact_unenforced", "inertial"),
+            kinds=(MUSCLE,) * nm + (ACTUATOR,) * na
+            + (GRAVITY_KIND, VELOCITY, LIGAMENT, CONTACT, INERTIAL),
+            groups=tuple(m.group for m in model.muscles) + tuple(a.kind.upper() for a in model.actuators)
+            + ("GRAVITY", "VELOCITY", "LIG", "CONTACT", "INERTIAL"),
+            sides=tuple(m.side for m in model.muscles) + ("",) * na + ("",) * 5,
+        )
+        # ligaments: vectorized parameters
+        L = model.ligaments
+        self._lig_idx = np.array([model.coordinate_index[x.coordinate] for x in L], dtype=int)
+        self._lig = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper, x.damping]
+                              for x in L]).reshape(-1, 7)
+        self._act_idx = np.array([model.coordinate_index[a.coordinate] for a in model.actuators],
+                                 dtype=int)
+
+    # ---- state → model order -----------------------------------------------------------------
+    def _index_maps(self, st: GaitState):
+        key = (st.coordinate_names, st.muscle_names, st.actuator_names, st.contact_names)
+        maps = self._maps.get(key)
+        if maps is not None:
+            return maps
+        m = self.model
+        ci = m.coordinate_index
+        unknown = [n for n in st.coordinate_names if n not in ci]
+        if unknown:
+            raise StateError(f"coordinate_names: unknown to model {m.name}: {unknown[:5]}")
+        missing = [n for n in m.coordinates if n not in set(st.coordinate_names)]
+        if missing:
+            raise StateError(f"coordinate_names: missing coordinates of model {m.name}: {missing[:5]}")
+        qmap = np.array([st.coordinate_names.index(n) for n in m.coordinates], dtype=int)
+        mi = {n: i for i, n in enumerate(m.muscle_names)}
+        unknown = [n for n in st.muscle_names if n not in mi]
+        if unknown:
+            raise StateError(f"muscle_names: unknown to model {m.name}: {unknown[:5]}")
+        fmap = np.array([mi[n] for n in st.muscle_names], dtype=int)
+        ai = {n: i for i, n in enumerate(m.actuator_names)}
+        unknown = [n for n in st.actuator_names if n not in ai]
+        if unknown:
+            raise StateError(f"actuator_names: unknown to model {m.name}: {unknown[:5]}")
+        amap = np.array([ai[n] for n in st.actuator_names], dtype=int)
+        unknown = [n for n in st.contact_names if n not in self.contact_index]
+        if unknown:
+            raise StateError(f"contact_points: unknown to model {m.name}: {unknown[:5]}")
+        cmap = np.array([self.contact_index[n] for n in st.contact_names], dtype=int)
+        maps = (qmap, fmap, amap, cmap)
+        if len(self._maps) > 64:
+            self._maps.clear()
+        self._maps[key] = maps
+        return maps
+
+    # ---- one frame ------------------------------------------------------------------------------
+    def decompose(self, st: GaitState, status: int = 0) -> FrameResult:
+        st.validate()
+        m, pm, data = self.model, self.model.pin_model, self.data
+        qmap, fmap, amap, cmap = self._index_maps(st)
+        q, qd, qdd = st.q[qmap], st.qd[qmap], st.qdd[qmap]
+        if not st.contact_names:
+            raise StateError("contact_points: empty; per-point contact is needed "
+                             "(force-plate states need a contact model; see gait_support.contact)")
+        F = np.zeros(len(m.muscles))
+        F[fmap] = st.muscle_forces
+        Fa = np.zeros(len(m.actuators))
+        Fa[amap] = st.actuator_forces
+
+        # full (Pinocchio) coordinates
+        cmapc = m.coordinate_map
+        qf, vf, af, T = cmapc.full(q, qd)
+        ident = cmapc.is_identity
+
+        # kinematics with q̈_full = Ṫq̇: positions, Jacobians, and the drift J̇q̇ of each point
+        pin.forwardKinematics(pm, data, qf, vf, af)
+        pin.computeJointJacobians(pm, data)
+        J = data.J
+        rot, trans = _joint_frames(m, data, self._joints)
+
+        # contact points of the state: enforced where fz > threshold (seed: 1 % BW)
+        f_all = np.zeros((len(m.contacts), 3))
+        f_all[cmap] = st.contact_forces
+        has = np.zeros(len(m.contacts), dtype=bool)
+        has[cmap] = True
+        thresh = self.threshold_bw * m.body_weight
+        enf = np.nonzero(has & (f_all[:, 2] > thresh))[0]
+        unf = np.nonzero(has & ~(f_all[:, 2] > thresh) & np.any(f_all != 0.0, axis=1))[0]
+        pos_all = self.contacts.positions(data, rot, trans)
+        Jc_all = self.contacts.jacobians(J, pos_all)  # (nc, 3, nv_full)
+        ne = len(enf)
+        Je = Jc_all[enf].reshape(3 * ne, -1)
+        drift = self._drift(enf, pos_all)  # (3 ne,) J̇q̇ in full coords incl. Ṫq̇ term
+
+        # dynamics, Eq. 1: I(q), gravity G, velocity C(q, q̇²)
+        M = pin.crba(pm, data, qf)
+        h = pin.nonLinearEffects(pm, data, qf, vf)
+        g = pin.computeGeneralizedGravity(pm, data, qf)
+        tau_G = -g
+        tau_C = -(h - g)
+        if not ident:
+            tau_C = tau_C - M @ af  # the coupling's own Ṫq̇ acceleration
+            M = T.T @ M @ T
+            tau_G, tau_C = T.T @ tau_G, T.T @ tau_C
+            Je = Je @ T
+
+        # muscle moment arms R = −∂l/∂q (unit force columns)
+        _, dldq = self.paths.evaluate(data, rot, trans, J, q)
+        R = -(dldq if ident else dldq @ T).T  # (n, m)
+
+        n = m.n
+        tau = np.zeros((n, self.k))
+        c = self.cols
+        tau[:, c.muscles] = R
+        if len(m.actuators):
+            tau[self._act_idx, np.arange(c.actuators.start, c.actuators.stop)] = 1.0
+        tau[:, c.gravity] = tau_G
+        tau[:, c.velocity] = tau_C
+        tau[:, c.ligaments] = self._ligament_torque(q, qd)
+        if len(unf):
+            Ju = Jc_all[unf].reshape(3 * len(unf), -1)
+            if not ident:
+                Ju = Ju @ T
+            tau[:, c.contact] = Ju.T @ f_all[unf].reshape(-1)
+        # inertial column is handled apart (Eq. 7)
+
+        # one factorization: I⁻¹ [Jᵀ | τ]
+        cf = cho_factor(M, lower=False, check_finite=False)
+        X = cho_solve(cf, np.hstack([Je.T, tau]), check_finite=False)
+        A = Je @ X[:, :3 * ne]  # Delassus matrix J I⁻¹ Jᵀ (kg⁻¹)
+        r = Je @ X[:, 3 * ne:]  # accelerations of the enforced points due to each action (Eq. 4)
+        r[:, c.velocity] += drift
+        p_dd = Je @ qdd + drift  # actual accelerations of the enforced points
+
+        # Eq. 6 for all actions and Eq. 7 at once, through the eigendecomposition of A
+        Apinv = self._pinv(A)
+        lam = -Apinv @ r  # (3 ne, k): f_S^α
+        lam[:, c.inertial] = Apinv @ p_dd  # f_S^I, Eq. 7
+        # per-contributor per-point forces and per-foot resultants
+        pf = lam.T.reshape(self.k, ne, 3)
+        feet = self.contact_foot[enf]
+        right, left = feet == "r", feet == "l"
+        force_r = pf[:, right].sum(axis=1)
+        force_l = pf[:, left].sum(axis=1)
+        if len(unf):
+            fu = f_all[unf]
+            force_r[c.contact] += fu[self.contact_foot[unf] == "r"].sum(axis=0)
+            force_l[c.contact] += fu[self.contact_foot[unf] == "l"].sum(axis=0)
+        fz_r, fz_l = force_r[:, 2].copy(), force_l[:, 2].copy()
+        fz = fz_r + fz_l
+        # unit-force columns → contributions
+        scale = np.ones(self.k)
+        scale[c.muscles] = F
+        scale[c.actuators] = Fa
+        per_newton = np.full(self.k, np.nan)
+        per_newton[c.muscles] = fz[c.muscles]
+        fz_r, fz_l, fz = fz_r * scale, fz_l * scale, fz * scale
+        force_r *= scale[:, None]
+        force_l *= scale[:, None]
+        pf *= scale[:, None, None]
+        com_az = fz / m.mass
+        com_az[c.gravity] -= m.g
+
+        meas_r = f_all[self.contact_foot == "r"].sum(axis=0)
+        meas_l = f_all[self.contact_foot == "l"].sum(axis=0)
+        roles = {"r": set(), "l": set()}
+        for i in enf:
+            roles[self.contact_foot[i]].add(self.contact_role[i])
+        events = self.events.update(roles)
+        return FrameResult(
+            time=float(st.time), layout=self.layout, fz_right=fz_r, fz_left=fz_l, fz_total=fz,
+            com_az=com_az, fz_per_newton=per_newton, force_right=force_r, force_left=force_l,
+            point_forces=pf, enforced_points=tuple(m.contacts[i].name for i in enf),
+            measured_right=meas_r, measured_left=meas_l, events=events, status=status,
+            stamp_ns=st.stamp_ns)
+
+    def _pinv(self, A: np.ndarray) -> np.ndarray:
+        """(A² + εI)⁻¹A with ε = δ·λ_max², or A⁺ (δ = 0), from A's eigendecomposition."""
+        if A.size == 0:
+            return np.zeros_like(A)
+        s, V = np.linalg.eigh(0.5 * (A + A.T))
+        smax = max(abs(s).max(), 1e-300)
+        if self.regularization > 0.0:
+            w = s / (s * s + self.regularization * smax * smax)
+        else:
+            w = np.where(np.abs(s) > self.rcond * smax, 1.0 / np.where(s == 0, 1, s), 0.0)
+        return (V * w) @ V.T
+
+    def _drift(self, enf, pos_all) -> np.ndarray:
+        """Classical acceleration of the enforced points with the current data.v, data.a (J̇q̇)."""
+        data = self.data
+        out = np.zeros((len(enf), 3))
+        for r_, i in enumerate(enf):
+            j = int(self.contacts.joint[i])
+            Mj = data.oMi[j]
+            v, a = data.v[j], data.a[j]  # local frame of joint j
+            p_local = self.contacts.local[i]
+            w = v.angular
+            vp = v.linear + np.cross(w, p_local)
+            ap = a.linear + np.cross(a.angular, p_local) + np.cross(w, vp)
+            out[r_] = Mj.rotation @ ap
+        return out.reshape(-1)
+
+    def _ligament_torque(self, q, qd) -> np.ndarray:
+        tau = np.zeros(self.model.n)
+        if len(self._lig_idx):
+            x, xd = q[self._lig_idx], qd[self._lig_idx]
+            lo, hi, kl, bl, ku, bu, c = self._lig.T
+            t = kl * np.exp(-bl * (x - lo)) - ku * np.exp(bu * (x - hi)) - c * xd
+            np.add.at(tau, self._lig_idx, t)
+        return tau

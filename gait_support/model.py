@@ -1,0 +1,332 @@
+"""A musculoskeletal model: a Pinocchio skeleton, muscle paths, ligaments, actuators, contact points.
+
+Seed §2.1 (Anderson & Pandy 2003). Pure Python: numpy, scipy, Pinocchio; no ROS.
+
+Coordinates. The model's generalized coordinates ``q`` (``Model.coordinates``) are what states carry.
+The Pinocchio model may have more joint coordinates ("full" coordinates): a full coordinate is either
+one of ``q`` or a function of one of them (OpenSim's knee translations are splines of the knee angle),
+described by a :class:`CoordinateMap`. Every Pinocchio joint here has nq == nv (revolute/prismatic
+DOFs, composed), so q̇ is dq/dt for every coordinate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+GRAVITY = 9.80665  # m/s^2, standard gravity; models may set their own through pin_model.gravity
+
+MUSCLE, GRAVITY_KIND, VELOCITY, LIGAMENT, ACTUATOR, CONTACT, INERTIAL = (
+    "muscle", "gravity", "velocity", "ligament", "actuator", "contact", "inertial")
+
+
+class ModelError(ValueError):
+    """A model file or definition is wrong; the message names the file and the field."""
+
+
+# --------------------------------------------------------------------------------------------
+# Building blocks
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Dof:
+    """One degree of freedom of a joint: rotation about or translation along ``axis``.
+
+    ``axis`` is expressed in the joint frame after the DOFs before it in the same joint.
+    ``coordinate`` is the name of the Pinocchio (full) coordinate it adds.
+    """
+    kind: str  # "revolute" | "prismatic"
+    axis: tuple[float, float, float]
+    coordinate: str
+
+
+@dataclass(frozen=True)
+class PathPoint:
+    """A muscle path point fixed in a body (or moving with, or active within, a coordinate).
+
+    - fixed: ``location`` in the body frame, m.
+    - conditional (OpenSim ConditionalPathPoint): active only when ``lo <= q[coordinate] <= hi``.
+    - moving (OpenSim MovingPathPoint): ``functions`` give x, y, z in the body frame as functions of
+      ``q[coordinate]``; each is a callable f(x, nu=0) returning the value or its nu-th derivative
+      (scipy splines have this signature through ``__call__(x, nu)``).
+    """
+    body: str
+    location: tuple[float, float, float]
+    coordinate: str | None = None
+    range: tuple[float, float] | None = None
+    functions: tuple[Callable, Callable, Callable] | None = None
+
+    @property
+    def is_conditional(self) -> bool:
+        return self.range is not None
+
+    @property
+    def is_moving(self) -> bool:
+        return self.functions is not None
+
+
+@dataclass(frozen=True)
+class Muscle:
+    """A muscle-tendon actuator as a path of points (origin, via points, insertion)."""
+    name: str
+    group: str  # seed group: DF, GMAX, VAS, GMEDA, GMEDP, SOL, GAS, HAMS, RF, ADM, ILPSO, ERCSPN, ...
+    side: str  # "r", "l" or "" (trunk)
+    max_isometric_force: float  # N
+    points: tuple[PathPoint, ...]
+    optimal_fiber_length: float = float("nan")  # m
+    tendon_slack_length: float = float("nan")  # m
+    pennation_angle: float = 0.0  # rad, at optimal fiber length
+
+
+@dataclass(frozen=True)
+class Ligament:
+    """Passive joint-limit torque on one coordinate, exponential beyond the limits (seed §2.1, [21]).
+
+    torque = k_lower·exp(-b_lower·(q - lower)) - k_upper·exp(b_upper·(q - upper)) - damping·q̇
+    """
+    name: str
+    coordinate: str
+    side: str
+    lower: float
+    upper: float
+    k_lower: float  # N m at the lower limit
+    b_lower: float  # 1/rad
+    k_upper: float
+    b_upper: float
+    damping: float = 0.0  # N m s/rad
+
+
+@dataclass(frozen=True)
+class ContactPoint:
+    """A foot-ground contact point (one of the seed's 5 spring-damper units per foot)."""
+    name: str
+    foot: str  # "r" | "l"
+    body: str
+    location: tuple[float, float, float]  # m, body frame
+    role: str  # "heel" | "met" (front of the hindfoot) | "toe"
+
+
+@dataclass(frozen=True)
+class CoordinateActuator:
+    """A generalized force along one coordinate (residual or reserve actuator)."""
+    name: str
+    coordinate: str
+    kind: str = "reserve"  # "residual" | "reserve"
+    optimal_force: float = 1.0  # N or N m per unit control
+
+
+@dataclass(frozen=True)
+class SpringDamper:
+    """Foot-ground spring-damper law of a contact point (after Anderson & Pandy 1999).
+
+    Vertical: fz = max(0, a·exp(-b·z)·(1 - c·ż)), an exponential spring with damping that rises
+    steeply as the point sinks below z = 0; horizontal: viscous friction limited to mu·fz.
+    """
+    a: float = 1.0  # N
+    b: float = 500.0  # 1/m
+    c: float = 1.0  # s/m
+    mu: float = 0.8
+    viscosity: float = 2000.0  # N s/m, horizontal
+
+    def force(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Force (n, 3) of the ground on points at ``position`` (n, 3) moving at ``velocity`` (n, 3)."""
+        z, zd = position[:, 2], velocity[:, 2]
+        fz = np.maximum(0.0, self.a * np.exp(-self.b * z) * (1.0 - self.c * zd))
+        ft = -self.viscosity * velocity[:, :2]
+        lim = self.mu * fz
+        norm = np.linalg.norm(ft, axis=1)
+        scale = np.where(norm > lim, lim / np.maximum(norm, 1e-300), 1.0)
+        return np.column_stack([ft * scale[:, None], fz])
+
+
+# --------------------------------------------------------------------------------------------
+# Coordinates: model coordinates q and Pinocchio's full coordinates
+# --------------------------------------------------------------------------------------------
+class CoordinateMap:
+    """q_full = φ(q): full coordinates equal a model coordinate, or are a function of one.
+
+    ``dependent`` maps a full coordinate name to (model coordinate name, f) where f(x, nu) gives
+    the value or the nu-th derivative (a scipy spline, or any callable with that signature).
+    """
+
+    def __init__(self, full_names: Sequence[str], names: Sequence[str],
+                 dependent: dict[str, tuple[str, Callable]] | None = None):
+        self.full_names = tuple(full_names)
+        self.names = tuple(names)
+        dependent = dict(dependent or {})
+        idx = {n: i for i, n in enumerate(self.names)}
+        self.identity_full = []
+        self.identity_model = []
+        self.dependent = []  # (full index, model index, f)
+        for j, fn in enumerate(self.full_names):
+            if fn in dependent:
+                src, f = dependent[fn]
+                if src not in idx:
+                    raise ModelError(f"coordinate map: {fn} depends on unknown coordinate {src!r}")
+                self.dependent.append((j, idx[src], f))
+            elif fn in idx:
+                self.identity_full.append(j)
+                self.identity_model.append(idx[fn])
+            else:
+                raise ModelError(f"coordinate map: full coordinate {fn!r} is neither a model "
+                                 "coordinate nor a function of one")
+        self.identity_full = np.array(self.identity_full, dtype=int)
+        self.identity_model = np.array(self.identity_model, dtype=int)
+        self.is_identity = (not self.dependent and len(self.full_names) == len(self.names)
+                            and np.array_equal(self.identity_full, self.identity_model))
+        self.n_full, self.n = len(self.full_names), len(self.names)
+
+    def full(self, q: np.ndarray, qd: np.ndarray):
+        """Full coordinates, speeds, the drift Ṫq̇ and T = ∂q_full/∂q (n_full × n)."""
+        nf = self.n_full
+        qf = np.zeros(nf)
+        vf = np.zeros(nf)
+        af = np.zeros(nf)
+        T = np.zeros((nf, self.n))
+        qf[self.identity_full] = q[self.identity_model]
+        vf[self.identity_full] = qd[self.identity_model]
+        T[self.identity_full, self.identity_model] = 1.0
+        for j, k, f in self.dependent:
+            x, xd = q[k], qd[k]
+            d1 = float(f(x, 1))
+            qf[j] = float(f(x, 0))
+            vf[j] = d1 * xd
+            af[j] = float(f(x, 2)) * xd * xd
+            T[j, k] = d1
+        return qf, vf, af, T
+
+
+# --------------------------------------------------------------------------------------------
+# The skeleton builder
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Body:
+    name: str
+    joint_id: int  # Pinocchio joint the body moves with
+    placement: pin.SE3  # body frame in that joint's frame
+    mass: float
+
+
+class SkeletonBuilder:
+    """Builds the Pinocchio model body by body, each joint a composite of revolute/prismatic DOFs."""
+
+    def __init__(self, name: str = "skeleton", gravity: float = GRAVITY):
+        self.model = pin.Model()
+        self.model.name = name
+        self.model.gravity = pin.Motion(np.array([0.0, 0.0, -gravity]), np.zeros(3))
+        self.bodies: dict[str, Body] = {"ground": Body("ground", 0, pin.SE3.Identity(), 0.0)}
+        self.full_coordinates: list[str] = []
+
+    def add_body(self, name: str, parent: str, joint_placement: pin.SE3, dofs: Sequence[Dof],
+                 mass: float, com: Sequence[float], inertia: np.ndarray,
+                 body_in_joint: pin.SE3 | None = None, joint_name: str | None = None) -> Body:
+        """Add ``name`` to ``parent`` through a joint made of ``dofs`` (none: welded).
+
+        joint_placement: the joint frame in the parent body frame. body_in_joint: the body frame in
+        the joint frame after the DOFs (identity by default). com in the body frame, inertia (3×3)
+        about the com in body axes.
+        """
+        if name in self.bodies:
+            raise ModelError(f"body {name!r} defined twice")
+        if parent not in self.bodies:
+            raise ModelError(f"body {name!r}: unknown parent {parent!r}")
+        p = self.bodies[parent]
+        placement_in_parent_joint = p.placement * joint_placement
+        body_in_joint = body_in_joint or pin.SE3.Identity()
+        inertia = np.asarray(inertia, float)
+        Y = pin.Inertia(float(mass), np.asarray(com, float), inertia)
+        if not dofs:
+            jid = p.joint_id
+            placement = placement_in_parent_joint * body_in_joint
+            self.model.appendBodyToJoint(jid, Y, placement)
+        else:
+            joint = _composite(dofs)
+            jid = self.model.addJoint(p.joint_id, joint, placement_in_parent_joint,
+                                      joint_name or f"{name}_joint")
+            self.model.appendBodyToJoint(jid, body_in_joint.act(Y), pin.SE3.Identity())
+            placement = body_in_joint
+            self.full_coordinates.extend(d.coordinate for d in dofs)
+        self.model.addFrame(pin.Frame(name, jid, placement, pin.FrameType.BODY))
+        b = Body(name, jid, placement, float(mass))
+        self.bodies[name] = b
+        return b
+
+
+def _composite(dofs: Sequence[Dof]):
+    joints = []
+    for d in dofs:
+        axis = np.asarray(d.axis, float)
+        axis = axis / np.linalg.norm(axis)
+        if d.kind == "revolute":
+            joints.append(pin.JointModelRevoluteUnaligned(axis))
+        elif d.kind == "prismatic":
+            joints.append(pin.JointModelPrismaticUnaligned(axis))
+        else:
+            raise ModelError(f"dof {d.coordinate}: kind must be revolute or prismatic, not {d.kind!r}")
+    if len(joints) == 1:
+        return joints[0]
+    comp = pin.JointModelComposite(joints[0])
+    for j in joints[1:]:
+        comp.addJoint(j)
+    return comp
+
+
+# --------------------------------------------------------------------------------------------
+# The model
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Model:
+    """Skeleton (Pinocchio) + muscles + ligaments + actuators + contact points."""
+    name: str
+    pin_model: pin.Model
+    bodies: dict[str, Body]
+    coordinate_map: CoordinateMap
+    muscles: list[Muscle] = field(default_factory=list)
+    ligaments: list[Ligament] = field(default_factory=list)
+    actuators: list[CoordinateActuator] = field(default_factory=list)
+    contacts: list[ContactPoint] = field(default_factory=list)
+    spring: SpringDamper = field(default_factory=SpringDamper)
+    source: str = ""  # file it was read from, or "embedded"
+
+    def __post_init__(self):
+        self.coordinates = self.coordinate_map.names
+        self.coordinate_index = {n: i for i, n in enumerate(self.coordinates)}
+        if self.pin_model.nq != self.pin_model.nv:
+            raise ModelError(f"{self.name}: joints must have nq == nv")
+        if self.pin_model.nv != self.coordinate_map.n_full:
+            raise ModelError(f"{self.name}: coordinate map has {self.coordinate_map.n_full} full "
+                             f"coordinates, the skeleton {self.pin_model.nv}")
+        for seq, what in ((self.muscles, "muscle"), (self.ligaments, "ligament"),
+                          (self.actuators, "actuator"), (self.contacts, "contact point")):
+            names = [x.name for x in seq]
+            dup = {n for n in names if names.count(n) > 1}
+            if dup:
+                raise ModelError(f"{self.name}: {what} names repeated: {sorted(dup)}")
+        for m in self.muscles:
+            if len(m.points) < 2:
+                raise ModelError(f"{self.name}: muscle {m.name} has fewer than 2 path points")
+            for p in m.points:
+                if p.body not in self.bodies:
+                    raise ModelError(f"{self.name}: muscle {m.name}: unknown body {p.body!r}")
+                if p.coordinate is not None and p.coordinate not in self.coordinate_index:
+                    raise ModelError(f"{self.name}: muscle {m.name}: unknown coordinate {p.coordinate!r}")
+        for c in self.contacts:
+            if c.body not in self.bodies:
+                raise ModelError(f"{self.name}: contact {c.name}: unknown body {c.body!r}")
+        for x in list(self.ligaments) + list(self.actuators):
+            if x.coordinate not in self.coordinate_index:
+                raise ModelError(f"{self.name}: {x.name}: unknown coordinate {x.coordinate!r}")
+        self.muscle_names = tuple(m.name for m in self.muscles)
+        self.actuator_names = tuple(a.name for a in self.actuators)
+        self.contact_names = tuple(c.name for c in self.contacts)
+        self.mass = float(sum(Y.mass for Y in self.pin_model.inertias))
+        self.g = float(-self.pin_model.gravity.linear[2])
+        self.body_weight = self.mass * self.g
+
+    @property
+    def n(self) -> int:
+        return len(self.coordinates)
+
+    def neutral(self) -> np.ndarray:
+        return np.zeros(self.n)

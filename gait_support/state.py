@@ -1,0 +1,105 @@
+"""Gait states: one instant of a trial, as the GaitState message carries it (pure Python)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class StateError(ValueError):
+    """A gait state is malformed; the message names the field."""
+
+
+def _vec(x, n=None) -> np.ndarray:
+    a = np.asarray(x, dtype=float).reshape(-1)
+    return a
+
+
+def _mat3(x) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    return a.reshape(-1, 3) if a.size else np.zeros((0, 3))
+
+
+@dataclass
+class GaitState:
+    """Kinematics, muscle and actuator forces and foot-ground contact at one instant. SI units, z up.
+
+    Contact is either per point (simulation: ``contact_*``) or per foot (recording: ``foot_*``).
+    """
+    time: float
+    coordinate_names: tuple[str, ...]
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    muscle_names: tuple[str, ...] = ()
+    muscle_forces: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    actuator_names: tuple[str, ...] = ()
+    actuator_forces: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_names: tuple[str, ...] = ()
+    contact_feet: tuple[str, ...] = ()
+    contact_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    contact_forces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    foot_names: tuple[str, ...] = ()  # "r" / "l"
+    foot_bodies: tuple[str, ...] = ()
+    foot_forces: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    foot_cops: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    foot_torques: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    model: str = "default"
+    body_weight: float = float("nan")
+    stamp_ns: int | None = None  # header stamp, when it came from a message
+
+    def __post_init__(self):
+        self.coordinate_names = tuple(self.coordinate_names)
+        self.muscle_names = tuple(self.muscle_names)
+        self.actuator_names = tuple(self.actuator_names)
+        self.contact_names = tuple(self.contact_names)
+        self.contact_feet = tuple(self.contact_feet)
+        self.foot_names = tuple(self.foot_names)
+        self.foot_bodies = tuple(self.foot_bodies)
+        self.q, self.qd, self.qdd = _vec(self.q), _vec(self.qd), _vec(self.qdd)
+        self.muscle_forces = _vec(self.muscle_forces)
+        self.actuator_forces = _vec(self.actuator_forces)
+        self.contact_positions = _mat3(self.contact_positions)
+        self.contact_forces = _mat3(self.contact_forces)
+        self.foot_forces = _mat3(self.foot_forces)
+        self.foot_cops = _mat3(self.foot_cops)
+        self.foot_torques = _mat3(self.foot_torques)
+
+    def validate(self, max_len: int = 10_000) -> "GaitState":
+        """Raise StateError naming the field if lengths disagree or values are not finite."""
+        if not np.isfinite(self.time):
+            raise StateError("time: not finite")
+        n = len(self.coordinate_names)
+        checks = [
+            ("q", self.q, n, "coordinate_names"), ("qd", self.qd, n, "coordinate_names"),
+            ("qdd", self.qdd, n, "coordinate_names"),
+            ("muscle_forces", self.muscle_forces, len(self.muscle_names), "muscle_names"),
+            ("actuator_forces", self.actuator_forces, len(self.actuator_names), "actuator_names"),
+            ("contact_positions", self.contact_positions, len(self.contact_names), "contact_names"),
+            ("contact_forces", self.contact_forces, len(self.contact_names), "contact_names"),
+            ("foot_forces", self.foot_forces, len(self.foot_names), "foot_names"),
+            ("foot_cops", self.foot_cops, len(self.foot_names), "foot_names"),
+            ("foot_torques", self.foot_torques, len(self.foot_names), "foot_names"),
+        ]
+        for name, arr, want, names in checks:
+            if len(arr) != want:
+                raise StateError(f"{name}: {len(arr)} values for {want} {names}")
+            if len(arr) > max_len:
+                raise StateError(f"{name}: {len(arr)} values, more than {max_len}")
+            if not np.all(np.isfinite(arr)):
+                raise StateError(f"{name}: not finite (NaN or inf)")
+        if self.contact_feet and len(self.contact_feet) != len(self.contact_names):
+            raise StateError(f"contact_feet: {len(self.contact_feet)} values for "
+                             f"{len(self.contact_names)} contact_names")
+        if self.foot_bodies and len(self.foot_bodies) != len(self.foot_names):
+            raise StateError(f"foot_bodies: {len(self.foot_bodies)} values for "
+                             f"{len(self.foot_names)} foot_names")
+        for names, what in ((self.coordinate_names, "coordinate_names"),
+                            (self.muscle_names, "muscle_names"),
+                            (self.actuator_names, "actuator_names"),
+                            (self.contact_names, "contact_names")):
+            if len(set(names)) != len(names):
+                raise StateError(f"{what}: names repeated")
+        if not (np.isfinite(self.body_weight) or np.isnan(self.body_weight)) or self.body_weight < 0:
+            raise StateError("body_weight: negative or infinite")
+        return self
