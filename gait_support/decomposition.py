@@ -449,7 +449,7 @@ class Decomposer:
         pos_all = self.contacts.positions(data, rot, trans)
         Jc_all = self.contacts.jacobians(J, pos_all)  # (nc, 3, nv_full)
         ne = len(enf)
-        Je = Jc_all[enf].reshape(3 * ne, -1)
+        Je = Jc_all[enf].reshape(3 * ne, pm.nv)
         drift = self._drift(enf, pos_all)  # (3 ne,) J̇q̇ in full coords incl. Ṫq̇ term
 
         # dynamics, Eq. 1: I(q), gravity G, velocity C(q, q̇²)
@@ -478,7 +478,7 @@ class Decomposer:
         tau[:, c.velocity] = tau_C
         tau[:, c.ligaments] = self._ligament_torque(q, qd)
         if len(unf):
-            Ju = Jc_all[unf].reshape(3 * len(unf), -1)
+            Ju = Jc_all[unf].reshape(3 * len(unf), pm.nv)
             if not ident:
                 Ju = Ju @ T
             tau[:, c.contact] = Ju.T @ f_all[unf].reshape(-1)

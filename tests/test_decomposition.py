@@ -1,0 +1,222 @@
+"""The decomposition engine against independent answers: Pinocchio's own constrained dynamics,
+superposition of dynamically consistent states, and clear errors on bad input."""
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from gait_support.decomposition import Decomposer
+from gait_support.state import GaitState, StateError
+
+from biped import build_biped, standing_q
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_biped()
+
+
+def frame_tools(model):
+    """A copy of the skeleton with a Pinocchio frame at every contact and path point (the test's
+    own route to positions and Jacobians, apart from the engine's vectorized one)."""
+    pm = pin.Model(model.pin_model)
+    ids = {}
+
+    def frame(body, loc, name):
+        b = model.bodies[body]
+        pl = b.placement * pin.SE3(np.eye(3), np.asarray(loc, float))
+        ids[name] = pm.addFrame(pin.Frame(name, b.joint_id, pl, pin.FrameType.OP_FRAME))
+
+    for c in model.contacts:
+        frame(c.body, c.location, c.name)
+    for m in model.muscles:
+        for k, p in enumerate(m.points):
+            frame(p.body, p.location, f"{m.name}#{k}")
+    return pm, pm.createData(), ids
+
+
+def point_jac(pm, data, fid):
+    return pin.getFrameJacobian(pm, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+
+
+def muscle_tau(model, pm, data, ids, F):
+    """Σ_i F_i R_i with R = −∂l/∂q from frame Jacobians (Eq. 1's R(q) f_M)."""
+    tau = np.zeros(pm.nv)
+    for m, f in zip(model.muscles, F):
+        P = [data.oMf[ids[f"{m.name}#{k}"]].translation for k in range(len(m.points))]
+        Js = [point_jac(pm, data, ids[f"{m.name}#{k}"]) for k in range(len(m.points))]
+        for a in range(len(P) - 1):
+            u = (P[a + 1] - P[a]) / np.linalg.norm(P[a + 1] - P[a])
+            tau -= f * u @ (Js[a + 1] - Js[a])
+    return tau
+
+
+def random_state(model, rng, feet=("r", "l")):
+    """A state that obeys Eq. 1 exactly: random q, q̇, muscle and actuator forces and contact
+    forces (fz > 1 % BW) at every point of the given feet, q̈ solved from the equations of motion."""
+    pm, data, ids = frame_tools(model)
+    q = standing_q(model) + rng.normal(0, 0.2, model.n)
+    qd = rng.normal(0, 1.0, model.n)
+    F = rng.uniform(0, 800, len(model.muscles))
+    Fa = rng.normal(0, 20, len(model.actuators))
+    pin.computeJointJacobians(pm, data, q)
+    pin.framesForwardKinematics(pm, data, q)
+    pts = [c for c in model.contacts if c.foot in feet]
+    f = np.column_stack([rng.normal(0, 30, (len(pts), 2)), rng.uniform(20, 300, len(pts))])
+    tau = muscle_tau(model, pm, data, ids, F)
+    for a, fa in zip(model.actuators, Fa):
+        tau[model.coordinate_index[a.coordinate]] += fa
+    for L in model.ligaments:
+        i = model.coordinate_index[L.coordinate]
+        tau[i] += (L.k_lower * np.exp(-L.b_lower * (q[i] - L.lower))
+                   - L.k_upper * np.exp(L.b_upper * (q[i] - L.upper)) - L.damping * qd[i])
+    for c, fc in zip(pts, f):
+        tau += point_jac(pm, data, ids[c.name]).T @ fc
+    qdd = np.linalg.solve(pin.crba(pm, data, q), tau - pin.nonLinearEffects(pm, data, q, qd))
+    pos = np.array([data.oMf[ids[c.name]].translation for c in pts])
+    return GaitState(time=0.0, coordinate_names=model.coordinates, q=q, qd=qd, qdd=qdd,
+                     muscle_names=model.muscle_names, muscle_forces=F,
+                     actuator_names=model.actuator_names, actuator_forces=Fa,
+                     contact_names=tuple(c.name for c in pts), contact_positions=pos,
+                     contact_forces=f, body_weight=model.body_weight)
+
+
+@pytest.mark.parametrize("feet", [("r",), ("l",), ("r", "l")])
+def test_superposition_closes_to_round_off(model, feet):
+    dec = Decomposer(model)
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        st = random_state(model, rng, feet)
+        res = dec.decompose(st)
+        assert len(res.enforced_points) == len(st.contact_names)
+        assert res.closure_error_bw < 1e-9
+        # each foot's whole resultant (not only fz) closes
+        want_r = st.contact_forces[[model.contacts[dec.contact_index[n]].foot == "r"
+                                    for n in st.contact_names]].sum(axis=0)
+        assert np.allclose(res.force_right.sum(axis=0), want_r, atol=1e-9 * model.body_weight)
+        # the COM accelerations add up to the real one: Σ fz / m − g
+        assert res.com_az.sum() == pytest.approx(st.contact_forces[:, 2].sum() / model.mass
+                                                 - model.g, abs=1e-9)
+
+
+def _constrained(model, q, v, tau, points, gravity=True):
+    """Pinocchio's own constrained forward dynamics with CONTACT_3D at the given points."""
+    pm = pin.Model(model.pin_model)
+    if not gravity:
+        pm.gravity = pin.Motion.Zero()
+    data = pm.createData()
+    cms = pin.StdVec_RigidConstraintModel()
+    for c in points:
+        b = model.bodies[c.body]
+        pl = b.placement * pin.SE3(np.eye(3), np.asarray(c.location, float))
+        cms.append(pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, pm, b.joint_id, pl,
+                                            pin.LOCAL_WORLD_ALIGNED))
+    cds = pin.StdVec_RigidConstraintData()
+    for cm in cms:
+        cds.append(cm.createData())
+    pin.initConstraintDynamics(pm, data, cms, cds)
+    prox = pin.ProximalSettings(1e-14, 1e-12, 50)
+    pin.constraintDynamics(pm, data, q, v, tau, cms, cds, prox)
+    return np.array([np.asarray(cd.contact_force.linear) for cd in cds])
+
+
+def _wrench(points, forces):
+    """Net force and moment about the ground origin of forces at the points' world positions."""
+    return np.concatenate([forces.sum(axis=0), np.cross(points, forces).sum(axis=0)])
+
+
+def test_each_action_agrees_with_pinocchio_constraint_dynamics(model):
+    """Gravity and one muscle, each alone, against constraintDynamics. Three points on a rigid
+    body already leave the split along the lines between them free (9 forces, 6 equations), so
+    the comparison is per foot: the net force and moment, which are unique."""
+    rng = np.random.default_rng(3)
+    dec = Decomposer(model)
+    # three points per hindfoot: the constraint forces are unique
+    keep = ("heel_med_r", "heel_lat_r", "met_med_r", "heel_med_l", "heel_lat_l", "met_lat_l")
+    points = [c for c in model.contacts if c.name in keep]
+    for _ in range(5):
+        st = random_state(model, rng)
+        sel = [st.contact_names.index(n) for n in keep]
+        st = GaitState(time=0.0, coordinate_names=st.coordinate_names, q=st.q, qd=st.qd,
+                       qdd=st.qdd, muscle_names=st.muscle_names, muscle_forces=st.muscle_forces,
+                       contact_names=keep, contact_positions=st.contact_positions[sel],
+                       contact_forces=st.contact_forces[sel], body_weight=st.body_weight)
+        res = dec.decompose(st)
+        assert res.enforced_points == tuple(c.name for c in points)
+        zero = np.zeros(model.n)
+        lam_g = _constrained(model, st.q, zero, zero, points)
+        pos = st.contact_positions
+        feet = [slice(0, 3), slice(3, 6)]
+        for f in feet:
+            np.testing.assert_allclose(
+                _wrench(pos[f], res.point_forces[dec.layout.index("gravity")][f]),
+                _wrench(pos[f], lam_g[f]), rtol=1e-7, atol=1e-7)
+        pm, data, ids = frame_tools(model)
+        pin.computeJointJacobians(pm, data, st.q)
+        pin.framesForwardKinematics(pm, data, st.q)
+        i = 1  # one muscle alone
+        F = np.zeros(len(model.muscles))
+        F[i] = st.muscle_forces[i]
+        lam_m = _constrained(model, st.q, zero, muscle_tau(model, pm, data, ids, F), points,
+                             gravity=False)
+        for f in feet:
+            np.testing.assert_allclose(_wrench(pos[f], res.point_forces[i][f]),
+                                       _wrench(pos[f], lam_m[f]), rtol=1e-7, atol=1e-7)
+
+
+def test_velocity_terms_agree_with_pinocchio_one_point_per_foot(model):
+    rng = np.random.default_rng(5)
+    dec = Decomposer(model)
+    keep = ("met_med_r", "heel_lat_l")
+    points = [c for c in model.contacts if c.name in keep]
+    for _ in range(5):
+        st = random_state(model, rng)
+        sel = [st.contact_names.index(n) for n in keep]
+        st = GaitState(time=0.0, coordinate_names=st.coordinate_names, q=st.q, qd=st.qd,
+                       qdd=st.qdd, contact_names=keep, contact_positions=st.contact_positions[sel],
+                       contact_forces=st.contact_forces[sel], body_weight=st.body_weight)
+        res = dec.decompose(st)
+        lam_v = _constrained(model, st.q, st.qd, np.zeros(model.n), points, gravity=False)
+        np.testing.assert_allclose(res.point_forces[dec.layout.index("velocity")], lam_v,
+                                   rtol=1e-6, atol=1e-6)
+
+
+def test_small_regularization_leaves_the_answer(model):
+    """Eq. 6 with a unit-free ε = δ·λ_max(A)²: a small δ changes no foot's force measurably, and
+    the split among a foot's points is the least-norm one either way (ε → 0⁺ selects it)."""
+    rng = np.random.default_rng(11)
+    st = random_state(model, rng)
+    a = Decomposer(model).decompose(st)
+    b = Decomposer(model, regularization=1e-14).decompose(st)
+    g = a.layout.index("gravity")
+    for x, y in ((a.force_right, b.force_right), (a.force_left, b.force_left)):
+        assert np.allclose(x[:g + 1], y[:g + 1], atol=1e-6 * model.body_weight, rtol=0)
+    # the seed's unweighted ε = 1 in SI units lets the force term decide (notes: −97 % of gravity)
+    c = Decomposer(model, regularization=1.0).decompose(st)
+    assert abs(c.fz_total[g] - a.fz_total[g]) > 0.1 * abs(a.fz_total[g])
+
+
+def test_gravity_alone_with_both_feet_flat_carries_some_weight(model):
+    """With q̇ = 0 and no muscle force, gravity's share is between 0 and 1 BW (seed §4)."""
+    rng = np.random.default_rng(2)
+    st = random_state(model, rng)
+    st.q[:] = standing_q(model)
+    st.q[model.coordinate_index["knee_r"]] = st.q[model.coordinate_index["knee_l"]] = 0.0
+    res = Decomposer(model).decompose(st)
+    g = res.layout.index("gravity")
+    assert 0.0 < res.fz_total[g] <= model.body_weight * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("field,mutate,msg", [
+    ("q", lambda s: s.q.__setitem__(0, np.nan), "q: not finite"),
+    ("muscle_forces", lambda s: setattr(s, "muscle_forces", s.muscle_forces[:-1]), "muscle_forces"),
+    ("coordinate_names", lambda s: setattr(s, "coordinate_names",
+                                           ("nope",) + s.coordinate_names[1:]), "unknown"),
+    ("muscle_names", lambda s: setattr(s, "muscle_names",
+                                       ("nope",) + s.muscle_names[1:]), "muscle_names: unknown"),
+    ("contact_forces", lambda s: s.contact_forces.__setitem__((0, 2), np.inf), "contact_forces"),
+])
+def test_bad_states_are_named(model, field, mutate, msg):
+    st = random_state(model, np.random.default_rng(0))
+    mutate(st)
+    with pytest.raises(StateError, match=msg):
+        Decomposer(model).decompose(st)
