@@ -1,0 +1,74 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  gait_support: keep DDS discovery and data on this machine.
+
+  Default participant profile for every node and test (FASTDDS_DEFAULT_PROFILES_FILE points here;
+  gait_support.rosenv.ros_environment() and scripts/ros_env.sh set it, together with
+  ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that rmw_fastrtps leaves this profile alone).
+  Shared memory for data between processes, UDPv4 only on the loopback interface, no multicast:
+  discovery goes by unicast to initial peers on 127.0.0.1, and participants announce every 0.5 s
+  so a late joiner is found quickly.
+-->
+<dds xmlns="http://www.eprosima.com">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>gait_support_shm</transport_id>
+        <type>SHM</type>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>gait_support_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <!-- initial peers are tried on the ports of participant ids 0..31 (default only 0..3) -->
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+        <interfaceWhiteList>
+          <address>127.0.0.1</address>
+        </interfaceWhiteList>
+      </transport_descriptor>
+    </transport_descriptors>
+
+    <participant profile_name="gait_support_localhost" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>gait_support_shm</transport_id>
+          <transport_id>gait_support_udp_loopback</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <defaultUnicastLocatorList>
+          <locator>
+            <udpv4>
+              <address>127.0.0.1</address>
+            </udpv4>
+          </locator>
+        </defaultUnicastLocatorList>
+        <builtin>
+          <avoid_builtin_multicast>true</avoid_builtin_multicast>
+          <discovery_config>
+            <discoveryProtocol>SIMPLE</discoveryProtocol>
+            <leaseDuration>
+              <sec>10</sec>
+            </leaseDuration>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+          <metatrafficUnicastLocatorList>
+            <locator>
+              <udpv4>
+                <address>127.0.0.1</address>
+              </udpv4>
+            </locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator>
+              <udpv4>
+                <address>127.0.0.1</address>
+              </udpv4>
+            </locator>
+          </initialPeersList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
