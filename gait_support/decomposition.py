@@ -82,6 +82,8 @@ class FrameResult:
     events: tuple[str, ...] = ()
     status: int = 0
     stamp_ns: int | None = None
+    mass: float = float("nan")  # kg, of the model
+    g: float = 9.80665  # m/s², of the model
 
     @property
     def total(self) -> np.ndarray:
@@ -532,7 +534,7 @@ class Decomposer:
             com_az=com_az, fz_per_newton=per_newton, force_right=force_r, force_left=force_l,
             point_forces=pf, enforced_points=tuple(m.contacts[i].name for i in enf),
             measured_right=meas_r, measured_left=meas_l, events=events, status=status,
-            stamp_ns=st.stamp_ns)
+            stamp_ns=st.stamp_ns, mass=m.mass, g=m.g)
 
     def _pinv(self, A: np.ndarray) -> np.ndarray:
         """(A² + εI)⁻¹A with ε = δ·λ_max², or A⁺ (δ = 0), from A's eigendecomposition."""

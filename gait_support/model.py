@@ -16,13 +16,15 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .errors import InputError
+
 GRAVITY = 9.80665  # m/s^2, standard gravity; models may set their own through pin_model.gravity
 
 MUSCLE, GRAVITY_KIND, VELOCITY, LIGAMENT, ACTUATOR, CONTACT, INERTIAL = (
     "muscle", "gravity", "velocity", "ligament", "actuator", "contact", "inertial")
 
 
-class ModelError(ValueError):
+class ModelError(InputError):
     """A model file or definition is wrong; the message names the file and the field."""
 
 
@@ -330,3 +332,14 @@ class Model:
 
     def neutral(self) -> np.ndarray:
         return np.zeros(self.n)
+
+
+def load_model(spec: str = "default") -> Model:
+    """The embedded default model (``"default"``) or an OpenSim model file (``*.osim``)."""
+    if spec in ("default", "", None):
+        from .default_model import build_default_model
+        return build_default_model()
+    if str(spec).endswith(".osim"):
+        from .opensim_model import load_osim
+        return load_osim(spec)
+    raise ModelError(f"{spec}: unknown model (use 'default' or an .osim file)")

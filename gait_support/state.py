@@ -5,8 +5,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import InputError
 
-class StateError(ValueError):
+
+class StateError(InputError):
     """A gait state is malformed; the message names the field."""
 
 

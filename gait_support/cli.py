@@ -1,0 +1,132 @@
+"""The ``gait-support`` command line: batch tools around the core (no ROS graph needed) and
+``run``/``demo``, which start the node suite.
+
+A user error (bad file, bad field) prints one line naming the file and field and exits 2.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+
+from .errors import InputError as UserError
+
+
+def _model(spec: str):
+    from .model import load_model
+    return load_model(spec)
+
+
+class Progress:
+    """A progress line on stderr for long inputs (only when stderr is a terminal or forced)."""
+
+    def __init__(self, label: str, total: int | None = None, enabled: bool | None = None):
+        self.label, self.total, self.n = label, total, 0
+        self.t0 = self.last = time.perf_counter()
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def step(self, k: int = 1):
+        self.n += k
+        now = time.perf_counter()
+        if self.enabled and now - self.last > 0.5:
+            self.last = now
+            rate = self.n / max(now - self.t0, 1e-9)
+            tot = f"/{self.total}" if self.total else ""
+            sys.stderr.write(f"\r{self.label}: {self.n}{tot} frames, {rate:,.0f} frames/s")
+            sys.stderr.flush()
+
+    def done(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+# ------------------------------------------------------------------------------------------------
+def cmd_decompose(a) -> int:
+    from . import bag
+    from .batch import BatchStats, CsvWriter, decompose_stream
+    from .decomposition import Decomposer
+    from .messages import contributions_to_fields, layout_to_fields
+    from .topics import LAYOUT_TOPIC, SUPPORT_TOPIC
+
+    model = _model(a.model)
+    dec = Decomposer(model, threshold_bw=a.threshold_bw, regularization=a.regularization)
+    stats = BatchStats()
+    csvw = CsvWriter(a.csv) if a.csv else None
+    prog = Progress(f"decompose {a.input}")
+
+    def rejected(i, st, e):
+        print(f"{a.input}: state {i} (t={st.time:.4f} s) skipped: {e}", file=sys.stderr)
+
+    out = bag.BagWriter(a.output)
+    try:
+        out.add_topic(LAYOUT_TOPIC, "gait_support_msgs/msg/SupportLayout", latched=True)
+        out.add_topic(SUPPORT_TOPIC, "gait_support_msgs/msg/SupportContributions")
+        layout_written = None
+        for r in decompose_stream(bag.read_states(a.input), dec, stats, rejected):
+            t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
+            if layout_written != r.layout.layout_id:
+                out.write(LAYOUT_TOPIC, layout_to_fields(r.layout, t_ns), t_ns, t_ns)
+                layout_written = r.layout.layout_id
+            out.write(SUPPORT_TOPIC, contributions_to_fields(r, t_ns), t_ns, t_ns)
+            if csvw:
+                csvw.write(r)
+            prog.step()
+    finally:
+        out.close()
+        if csvw:
+            csvw.close()
+        prog.done()
+    fps = stats.frames / stats.seconds if stats.seconds else float("nan")
+    print(f"{a.output}: {stats.frames} frames decomposed ({fps:,.0f} frames/s), "
+          f"{len(stats.rejected)} rejected, largest closure error {stats.max_closure_n:.3g} N "
+          f"({stats.max_closure_bw:.3g} BW)")
+    return 0 if stats.frames or not stats.rejected else 1
+
+
+def cmd_simulate(a) -> int:
+    from .simulate import main_simulate
+    main_simulate(a.output, duration=a.duration, rate=a.rate, speed=a.speed)
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gait-support", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("decompose", help="decompose a bag of gait states (MCAP replay analysis)")
+    d.add_argument("input", help="MCAP of gait_support_msgs/GaitState")
+    d.add_argument("--output", "-o", required=True, help="MCAP of SupportContributions to write")
+    d.add_argument("--csv", help="also write the tidy CSV (one row per frame and contributor)")
+    d.add_argument("--model", default="default", help="'default' or an .osim file")
+    d.add_argument("--threshold-bw", type=float, default=0.01,
+                   help="enforce contact points whose vertical force exceeds this × BW (seed: 0.01)")
+    d.add_argument("--regularization", type=float, default=0.0,
+                   help="δ of Eq. 6's ε = δ·λmax(A)² (0: the exact ε → 0⁺ limit)")
+    d.set_defaults(func=cmd_decompose)
+
+    s = sub.add_parser("simulate", help="simulate normal walking on the default model")
+    s.add_argument("--output", "-o", required=True, help="MCAP of GaitState to write")
+    s.add_argument("--duration", type=float, default=None, help="s (default: one gait cycle)")
+    s.add_argument("--rate", type=float, default=200.0, help="Hz")
+    s.add_argument("--speed", type=float, default=1.3, help="m/s")
+    s.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UserError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
+        print(f"gait-support {args.command}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
