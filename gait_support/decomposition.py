@@ -31,6 +31,7 @@ from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE,
 from .state import GaitState, StateError
 
 EVENTS = ("HS", "FF", "HO", "MO", "TO")
+CONTACT_MODELS = ("points", "rolling", "weld")
 
 
 # --------------------------------------------------------------------------------------------
@@ -319,6 +320,102 @@ def _flat(roles) -> bool:
 
 
 # --------------------------------------------------------------------------------------------
+# Contact constraints as rows of the constraint Jacobian
+# --------------------------------------------------------------------------------------------
+@dataclass
+class _Constraints:
+    J: np.ndarray  # (nr, nv_full)
+    drift: np.ndarray  # (nr,) J̇q̇: the rows' acceleration with q̈ = 0
+    sum_r: np.ndarray  # (nr, 3): row forces → the right foot's resultant force
+    sum_l: np.ndarray
+    point_rows: np.ndarray  # (nr, 3·nc): row forces → each constraint's linear force
+    names: tuple
+    measured_r: np.ndarray  # (3,) N on each foot (all its points, enforced or not)
+    measured_l: np.ndarray
+    unenforced_tau: np.ndarray | None  # generalized force of the forces not enforced
+    unenforced_r: np.ndarray
+    unenforced_l: np.ndarray
+    roles: dict
+
+
+class _ConstraintBuilder:
+    """Rows: 0–2 force along world x, y, z at the constraint point; 3–5 moment about world x, y, z."""
+
+    def __init__(self, model: Model, J, rot, trans, data):
+        self.m, self.Jw, self.rot, self.trans, self.data = model, J, rot, trans, data
+        self.rows, self.drift, self.foot, self.axis, self.cidx = [], [], [], [], []
+        self.names = []
+        self.meas = {"r": np.zeros(3), "l": np.zeros(3)}
+        self.un_tau = None
+        self.un = {"r": np.zeros(3), "l": np.zeros(3)}
+        self.roles = {"r": set(), "l": set()}
+
+    def world(self, joints, local):
+        return np.einsum("nij,nj->ni", self.rot[joints], local) + self.trans[joints]
+
+    def _jac(self, jid, P):
+        sup = _support_row(self.m, int(jid))
+        Jv, Jw = self.Jw[:3], self.Jw[3:]
+        return (Jv + np.cross(Jw.T, P).T) * sup, Jw * sup
+
+    def _acc(self, jid, local):
+        """Classical linear and angular acceleration (world) of a material point (data.v, data.a)."""
+        v, a = self.data.v[int(jid)], self.data.a[int(jid)]
+        w = v.angular
+        vp = v.linear + np.cross(w, local)
+        ap = a.linear + np.cross(a.angular, local) + np.cross(w, vp)
+        R = self.rot[int(jid)]
+        return R @ ap, R @ a.angular
+
+    def point(self, name, foot, jid, local, force, rows=(0, 1, 2)):
+        self.at(name, foot, int(jid), np.asarray(local), force, np.zeros(3), rows)
+
+    def at_world_point(self, name, foot, body, P, force, moment, axes):
+        jid = self.m.bodies[body].joint_id
+        local = self.rot[jid].T @ (np.asarray(P) - self.trans[jid])
+        self.at(name, foot, jid, local, force, moment, (0, 1, 2) + tuple(axes))
+
+    def at(self, name, foot, jid, local, force, moment, rows):
+        P = self.rot[jid] @ local + self.trans[jid]
+        Jl, Ja = self._jac(jid, P)
+        al, aa = self._acc(jid, local)
+        c = len(self.names)
+        self.names.append(name)
+        for r in rows:
+            self.rows.append(Jl[r] if r < 3 else Ja[r - 3])
+            self.drift.append(al[r] if r < 3 else aa[r - 3])
+            self.foot.append(foot)
+            self.axis.append(r)
+            self.cidx.append(c)
+        self.meas[foot] = self.meas[foot] + np.asarray(force, float)
+
+    def unenforced(self, foot, jid, local, force, moment):
+        P = self.rot[int(jid)] @ local + self.trans[int(jid)]
+        Jl, Ja = self._jac(jid, P)
+        t = Jl.T @ force + Ja.T @ moment
+        self.un_tau = t if self.un_tau is None else self.un_tau + t
+        self.un[foot] = self.un[foot] + force
+        self.meas[foot] = self.meas[foot] + np.asarray(force, float)
+
+    def done(self) -> _Constraints:
+        nr, nv = len(self.rows), self.m.pin_model.nv
+        J = np.array(self.rows).reshape(nr, nv)
+        axis = np.array(self.axis, dtype=int)
+        foot = np.array(self.foot)
+        sum_r, sum_l = np.zeros((nr, 3)), np.zeros((nr, 3))
+        lin = axis < 3
+        sum_r[lin & (foot == "r"), axis[lin & (foot == "r")]] = 1.0
+        sum_l[lin & (foot == "l"), axis[lin & (foot == "l")]] = 1.0
+        nc = len(self.names)
+        pr = np.zeros((nr, 3 * nc))
+        ci = np.array(self.cidx, dtype=int)
+        pr[np.nonzero(lin)[0], 3 * ci[lin] + axis[lin]] = 1.0
+        return _Constraints(J, np.array(self.drift, float), sum_r, sum_l, pr, tuple(self.names),
+                            self.meas["r"], self.meas["l"], self.un_tau, self.un["r"],
+                            self.un["l"], self.roles)
+
+
+# --------------------------------------------------------------------------------------------
 # The engine
 # --------------------------------------------------------------------------------------------
 @dataclass
@@ -342,7 +439,10 @@ class Decomposer:
     """
 
     def __init__(self, model: Model, threshold_bw: float = 0.01, regularization: float = 0.0,
-                 rcond: float = 1e-9):
+                 rcond: float = 1e-9, contact_model: str = "points"):
+        if contact_model not in CONTACT_MODELS:
+            raise ValueError(f"contact_model: {contact_model!r} is not one of {CONTACT_MODELS}")
+        self.contact_model = contact_model
         self.model = model
         self.threshold_bw = float(threshold_bw)
         self.regularization = float(regularization)
@@ -421,9 +521,6 @@ class Decomposer:
         m, pm, data = self.model, self.model.pin_model, self.data
         qmap, fmap, amap, cmap = self._index_maps(st)
         q, qd, qdd = st.q[qmap], st.qd[qmap], st.qdd[qmap]
-        if not st.contact_names:
-            raise StateError("contact_points: empty; per-point contact is needed "
-                             "(force-plate states need a contact model; see gait_support.contact)")
         F = np.zeros(len(m.muscles))
         F[fmap] = st.muscle_forces
         Fa = np.zeros(len(m.actuators))
@@ -437,22 +534,12 @@ class Decomposer:
         # kinematics with q̈_full = Ṫq̇: positions, Jacobians, and the drift J̇q̇ of each point
         pin.forwardKinematics(pm, data, qf, vf, af)
         pin.computeJointJacobians(pm, data)
-        J = data.J
+        J = data.J.copy()
         rot, trans = _joint_frames(m, data, self._joints)
 
-        # contact points of the state: enforced where fz > threshold (seed: 1 % BW)
-        f_all = np.zeros((len(m.contacts), 3))
-        f_all[cmap] = st.contact_forces
-        has = np.zeros(len(m.contacts), dtype=bool)
-        has[cmap] = True
-        thresh = self.threshold_bw * m.body_weight
-        enf = np.nonzero(has & (f_all[:, 2] > thresh))[0]
-        unf = np.nonzero(has & ~(f_all[:, 2] > thresh) & np.any(f_all != 0.0, axis=1))[0]
-        pos_all = self.contacts.positions(data, rot, trans)
-        Jc_all = self.contacts.jacobians(J, pos_all)  # (nc, 3, nv_full)
-        ne = len(enf)
-        Je = Jc_all[enf].reshape(3 * ne, pm.nv)
-        drift = self._drift(enf, pos_all)  # (3 ne,) J̇q̇ in full coords incl. Ṫq̇ term
+        # the enforced contact constraints (rows of J) and the forces measured on them
+        con = self._constraints(st, cmap, J, rot, trans)
+        Je, drift, ne = con.J, con.drift, len(con.drift)
 
         # dynamics, Eq. 1: I(q), gravity G, velocity C(q, q̇²)
         M = pin.crba(pm, data, qf)
@@ -479,18 +566,15 @@ class Decomposer:
         tau[:, c.gravity] = tau_G
         tau[:, c.velocity] = tau_C
         tau[:, c.ligaments] = self._ligament_torque(q, qd)
-        if len(unf):
-            Ju = Jc_all[unf].reshape(3 * len(unf), pm.nv)
-            if not ident:
-                Ju = Ju @ T
-            tau[:, c.contact] = Ju.T @ f_all[unf].reshape(-1)
+        if con.unenforced_tau is not None:
+            tau[:, c.contact] = con.unenforced_tau if ident else T.T @ con.unenforced_tau
         # inertial column is handled apart (Eq. 7)
 
         # one factorization: I⁻¹ [Jᵀ | τ]
         cf = cho_factor(M, lower=False, check_finite=False)
         X = cho_solve(cf, np.hstack([Je.T, tau]), check_finite=False)
-        A = Je @ X[:, :3 * ne]  # Delassus matrix J I⁻¹ Jᵀ (kg⁻¹)
-        r = Je @ X[:, 3 * ne:]  # accelerations of the enforced points due to each action (Eq. 4)
+        A = Je @ X[:, :ne]  # Delassus matrix J I⁻¹ Jᵀ (kg⁻¹)
+        r = Je @ X[:, ne:]  # accelerations of the enforced points due to each action (Eq. 4)
         r[:, c.velocity] += drift
         p_dd = Je @ qdd + drift  # actual accelerations of the enforced points
 
@@ -498,16 +582,12 @@ class Decomposer:
         Apinv = self._pinv(A)
         lam = -Apinv @ r  # (3 ne, k): f_S^α
         lam[:, c.inertial] = Apinv @ p_dd  # f_S^I, Eq. 7
-        # per-contributor per-point forces and per-foot resultants
-        pf = lam.T.reshape(self.k, ne, 3)
-        feet = self.contact_foot[enf]
-        right, left = feet == "r", feet == "l"
-        force_r = pf[:, right].sum(axis=1)
-        force_l = pf[:, left].sum(axis=1)
-        if len(unf):
-            fu = f_all[unf]
-            force_r[c.contact] += fu[self.contact_foot[unf] == "r"].sum(axis=0)
-            force_l[c.contact] += fu[self.contact_foot[unf] == "l"].sum(axis=0)
+        # per-contributor forces on each foot: the sum of its constraints' force rows
+        force_r = lam.T @ con.sum_r  # (k, 3)
+        force_l = lam.T @ con.sum_l
+        force_r[c.contact] += con.unenforced_r
+        force_l[c.contact] += con.unenforced_l
+        pf = (lam.T @ con.point_rows).reshape(self.k, -1, 3)  # linear rows per constraint
         fz_r, fz_l = force_r[:, 2].copy(), force_l[:, 2].copy()
         fz = fz_r + fz_l
         # unit-force columns → contributions
@@ -523,17 +603,13 @@ class Decomposer:
         com_az = fz / m.mass
         com_az[c.gravity] -= m.g
 
-        meas_r = f_all[self.contact_foot == "r"].sum(axis=0)
-        meas_l = f_all[self.contact_foot == "l"].sum(axis=0)
-        roles = {"r": set(), "l": set()}
-        for i in enf:
-            roles[self.contact_foot[i]].add(self.contact_role[i])
-        events = self.events.update(roles)
+        events = self.events.update(con.roles)
         return FrameResult(
             time=float(st.time), layout=self.layout, fz_right=fz_r, fz_left=fz_l, fz_total=fz,
             com_az=com_az, fz_per_newton=per_newton, force_right=force_r, force_left=force_l,
-            point_forces=pf, enforced_points=tuple(m.contacts[i].name for i in enf),
-            measured_right=meas_r, measured_left=meas_l, events=events, status=status,
+            point_forces=pf, enforced_points=con.names,
+            measured_right=con.measured_r, measured_left=con.measured_l, events=events,
+            status=status,
             stamp_ns=st.stamp_ns, mass=m.mass, g=m.g)
 
     def _pinv(self, A: np.ndarray) -> np.ndarray:
@@ -548,20 +624,86 @@ class Decomposer:
             w = np.where(np.abs(s) > self.rcond * smax, 1.0 / np.where(s == 0, 1, s), 0.0)
         return (V * w) @ V.T
 
-    def _drift(self, enf, pos_all) -> np.ndarray:
-        """Classical acceleration of the enforced points with the current data.v, data.a (J̇q̇)."""
-        data = self.data
-        out = np.zeros((len(enf), 3))
-        for r_, i in enumerate(enf):
-            j = int(self.contacts.joint[i])
-            Mj = data.oMi[j]
-            v, a = data.v[j], data.a[j]  # local frame of joint j
-            p_local = self.contacts.local[i]
-            w = v.angular
-            vp = v.linear + np.cross(w, p_local)
-            ap = a.linear + np.cross(a.angular, p_local) + np.cross(w, vp)
-            out[r_] = Mj.rotation @ ap
-        return out.reshape(-1)
+    # ---- contact constraints --------------------------------------------------------------------
+    def _constraints(self, st: GaitState, cmap, J, rot, trans) -> "_Constraints":
+        """The enforced constraints of this frame under the contact model, as rows of J.
+
+        points (seed, model a): each contact point whose fz exceeds the threshold, 3 rows.
+        rolling (OpenSim IAA, model b): per loaded foot, the hindfoot's material point at the
+          centre of pressure held still (3 rows) and its spin about the vertical (1 row).
+        weld (model c): a foot in foot-flat (heel and front of the hindfoot loaded) has its
+          hindfoot welded (6 rows at the centre of pressure); other loaded points as in (a).
+        States with force-plate loads only (recordings) use the rolling contact.
+        """
+        m = self.model
+        thresh = self.threshold_bw * m.body_weight
+        b = _ConstraintBuilder(m, J, rot, trans, self.data)
+        if len(st.contact_names):
+            f_all = np.zeros((len(m.contacts), 3))
+            f_all[cmap] = st.contact_forces
+            loaded = f_all[:, 2] > thresh
+            covered = np.zeros(len(m.contacts), dtype=bool)
+            for foot in ("r", "l"):
+                idx = np.nonzero(self.contact_foot == foot)[0]
+                li = idx[loaded[idx]]
+                roles = {self.contact_role[i] for i in li}
+                b.roles[foot] = roles
+                if not len(li):
+                    continue
+                mode = self.contact_model
+                if mode == "weld" and not _flat(roles):
+                    mode = "points"
+                if mode == "points":
+                    for i in li:
+                        c = m.contacts[i]
+                        b.point(c.name, foot, self.contacts.joint[i], self.contacts.local[i],
+                                f_all[i], rows=(0, 1, 2))
+                    covered[li] = True
+                    continue
+                hind = [i for i in idx if m.contacts[i].body == m.contacts[idx[0]].body] \
+                    if mode == "weld" else list(idx)
+                hind = np.array([i for i in hind if f_all[i].any()], dtype=int)
+                pos = b.world(self.contacts.joint[hind], self.contacts.local[hind])
+                fh = f_all[hind]
+                cop = (pos * fh[:, 2:3]).sum(axis=0) / fh[:, 2].sum()
+                moment = np.cross(pos - cop, fh).sum(axis=0)
+                body = m.contacts[idx[0]].body
+                axes = (5,) if mode == "rolling" else (3, 4, 5)
+                b.at_world_point(f"{mode}_{foot}", foot, body, cop, fh.sum(axis=0), moment, axes)
+                covered[hind] = True
+                for i in li:  # a loaded toe point of a welded foot
+                    if not covered[i]:
+                        c = m.contacts[i]
+                        b.point(c.name, foot, self.contacts.joint[i], self.contacts.local[i],
+                                f_all[i], rows=(0, 1, 2))
+                        covered[i] = True
+            rest = np.nonzero(~covered & np.any(f_all != 0.0, axis=1))[0]
+            for i in rest:
+                b.unenforced(self.contact_foot[i], self.contacts.joint[i], self.contacts.local[i],
+                             f_all[i], np.zeros(3))
+        elif len(st.foot_names):
+            for foot, body, F, cop, T in zip(st.foot_names, st.foot_bodies or (None,) * 2,
+                                             st.foot_forces, st.foot_cops, st.foot_torques):
+                body = body or self._foot_body(foot)
+                if body not in m.bodies:
+                    raise StateError(f"foot_loads: body {body!r} unknown to model {m.name}")
+                if F[2] > thresh:
+                    b.roles[foot] = {"heel"}
+                    b.at_world_point(f"rolling_{foot}", foot, body, cop, F, T, (5,))
+                elif F.any() or T.any():
+                    jid = m.bodies[body].joint_id
+                    local = rot[jid].T @ (cop - trans[jid])
+                    b.unenforced(foot, jid, local, F, T)
+        else:
+            raise StateError("contact_points and foot_loads: both empty; a state needs its "
+                             "foot-ground contact")
+        return b.done()
+
+    def _foot_body(self, foot: str) -> str:
+        for c in self.model.contacts:
+            if c.foot == foot:
+                return c.body
+        return f"calcn_{foot}"
 
     def _ligament_torque(self, q, qd) -> np.ndarray:
         tau = np.zeros(self.model.n)

@@ -50,6 +50,16 @@ def muscle_tau(model, pm, data, ids, F):
     return tau
 
 
+def ligament_tau(model, q, qd):
+    """Γ(q, q̇) of Eq. 1, written out from the Ligament docstring."""
+    tau = np.zeros(model.n)
+    for L in model.ligaments:
+        i = model.coordinate_index[L.coordinate]
+        tau[i] += (L.k_lower * np.exp(-L.b_lower * (q[i] - L.lower))
+                   - L.k_upper * np.exp(L.b_upper * (q[i] - L.upper)) - L.damping * qd[i])
+    return tau
+
+
 def random_state(model, rng, feet=("r", "l")):
     """A state that obeys Eq. 1 exactly: random q, q̇, muscle and actuator forces and contact
     forces (fz > 1 % BW) at every point of the given feet, q̈ solved from the equations of motion."""
@@ -65,10 +75,7 @@ def random_state(model, rng, feet=("r", "l")):
     tau = muscle_tau(model, pm, data, ids, F)
     for a, fa in zip(model.actuators, Fa):
         tau[model.coordinate_index[a.coordinate]] += fa
-    for L in model.ligaments:
-        i = model.coordinate_index[L.coordinate]
-        tau[i] += (L.k_lower * np.exp(-L.b_lower * (q[i] - L.lower))
-                   - L.k_upper * np.exp(L.b_upper * (q[i] - L.upper)) - L.damping * qd[i])
+    tau += ligament_tau(model, q, qd)
     for c, fc in zip(pts, f):
         tau += point_jac(pm, data, ids[c.name]).T @ fc
     qdd = np.linalg.solve(pin.crba(pm, data, q), tau - pin.nonLinearEffects(pm, data, q, qd))
@@ -80,14 +87,18 @@ def random_state(model, rng, feet=("r", "l")):
                      contact_forces=f, body_weight=model.body_weight)
 
 
+@pytest.mark.parametrize("contact_model", ["points", "weld"])
 @pytest.mark.parametrize("feet", [("r",), ("l",), ("r", "l")])
-def test_superposition_closes_to_round_off(model, feet):
-    dec = Decomposer(model)
+def test_superposition_closes_to_round_off(model, feet, contact_model):
+    dec = Decomposer(model, contact_model=contact_model)
     rng = np.random.default_rng(7)
     for _ in range(10):
         st = random_state(model, rng, feet)
         res = dec.decompose(st)
-        assert len(res.enforced_points) == len(st.contact_names)
+        if contact_model == "points":
+            assert len(res.enforced_points) == len(st.contact_names)
+        else:  # each hindfoot welded, each toe point alone
+            assert len(res.enforced_points) == 2 * len(feet)
         assert res.closure_error_bw < 1e-9
         # each foot's whole resultant (not only fz) closes
         want_r = st.contact_forces[[model.contacts[dec.contact_index[n]].foot == "r"
@@ -220,3 +231,40 @@ def test_bad_states_are_named(model, field, mutate, msg):
     mutate(st)
     with pytest.raises(StateError, match=msg):
         Decomposer(model).decompose(st)
+
+
+def test_force_plate_state_closes_with_the_rolling_contact(model):
+    """A recording's per-foot load (force at the centre of pressure and free torque), applied
+    through Eq. 1, is taken apart by the rolling contact (model b) and put back together."""
+    rng = np.random.default_rng(4)
+    pm, data, ids = frame_tools(model)
+    dec = Decomposer(model, contact_model="rolling")
+    for _ in range(10):
+        q = standing_q(model) + rng.normal(0, 0.2, model.n)
+        qd = rng.normal(0, 1.0, model.n)
+        pin.computeJointJacobians(pm, data, q)
+        pin.framesForwardKinematics(pm, data, q)
+        tau = ligament_tau(model, q, qd) - pin.nonLinearEffects(pm, data, q, qd)
+        loads = []
+        for foot in ("r", "l"):
+            b = model.bodies[f"calcn_{foot}"]
+            loc = np.array([rng.uniform(-0.04, 0.16), rng.uniform(-0.03, 0.03), -0.08])
+            fid = pm.addFrame(pin.Frame(f"cop_{foot}_{_}", b.joint_id,
+                                        b.placement * pin.SE3(np.eye(3), loc), pin.FrameType.OP_FRAME))
+            data = pm.createData()
+            pin.computeJointJacobians(pm, data, q)
+            pin.framesForwardKinematics(pm, data, q)
+            Jf = pin.getFrameJacobian(pm, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            F = np.array([rng.normal(0, 40), rng.normal(0, 20), rng.uniform(50, 600)])
+            Tz = rng.normal(0, 3)
+            tau += Jf[:3].T @ F + Jf[5] * Tz
+            loads.append((foot, f"calcn_{foot}", F, data.oMf[fid].translation.copy(), [0, 0, Tz]))
+        qdd = np.linalg.solve(pin.crba(pm, data, q), tau)
+        st = GaitState(time=0.0, coordinate_names=model.coordinates, q=q, qd=qd, qdd=qdd,
+                       foot_names=[x[0] for x in loads], foot_bodies=[x[1] for x in loads],
+                       foot_forces=[x[2] for x in loads], foot_cops=[x[3] for x in loads],
+                       foot_torques=[x[4] for x in loads], body_weight=model.body_weight)
+        res = dec.decompose(st)
+        assert res.enforced_points == ("rolling_r", "rolling_l")
+        assert res.closure_error_bw < 1e-9
+        assert np.allclose(res.force_right.sum(axis=0), loads[0][2], atol=1e-8)
