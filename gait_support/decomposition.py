@@ -115,6 +115,64 @@ class FrameResult:
         return out
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b along the last axis (numpy's cross is ~20× slower on small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _point_jacobians(J: np.ndarray, pos: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """(n, 3, nv) linear Jacobians of points at world positions pos (n, 3): v_p = v_O + ω × p,
+    from the WORLD-frame joint Jacobian J (6 × nv); support masks the coordinates that move them."""
+    Jv, Jw = J[:3], J[3:]
+    px, py, pz = pos[:, 0:1], pos[:, 1:2], pos[:, 2:3]
+    Jp = np.empty((len(pos), 3, J.shape[1]))
+    Jp[:, 0] = Jv[0] + Jw[1] * pz - Jw[2] * py
+    Jp[:, 1] = Jv[1] + Jw[2] * px - Jw[0] * pz
+    Jp[:, 2] = Jv[2] + Jw[0] * py - Jw[1] * px
+    Jp *= support[:, None, :]
+    return Jp
+
+
+class _JointKinematics:
+    """Placements, velocities and accelerations of the joints a frame needs, gathered once."""
+
+    def __init__(self, njoints: int, joints):
+        self.joints = [int(j) for j in joints if j > 0]
+        self.rot = np.zeros((njoints, 3, 3))
+        self.rot[0] = np.eye(3)
+        self.trans = np.zeros((njoints, 3))
+        self.vlin = np.zeros((njoints, 3))
+        self.vang = np.zeros((njoints, 3))
+        self.alin = np.zeros((njoints, 3))
+        self.aang = np.zeros((njoints, 3))
+
+    def update(self, data):
+        oMi, v, a = data.oMi, data.v, data.a
+        for j in self.joints:
+            M, vj, aj = oMi[j], v[j], a[j]
+            self.rot[j] = M.rotation
+            self.trans[j] = M.translation
+            self.vlin[j] = vj.linear
+            self.vang[j] = vj.angular
+            self.alin[j] = aj.linear
+            self.aang[j] = aj.angular
+        return self
+
+    def world(self, joints, local):
+        return np.einsum("nij,nj->ni", self.rot[joints], local) + self.trans[joints]
+
+    def classical_acc(self, joints, local):
+        """World linear and angular classical accelerations of material points (data.v, data.a
+        of the forward pass; with q̈ = Ṫq̇ these are the drift terms J̇q̇)."""
+        w = self.vang[joints]
+        vp = self.vlin[joints] + _cross(w, local)
+        ap = self.alin[joints] + _cross(self.aang[joints], local) + _cross(w, vp)
+        R = self.rot[joints]
+        return np.einsum("nij,nj->ni", R, ap), np.einsum("nij,nj->ni", R, self.aang[joints])
+
+
 # --------------------------------------------------------------------------------------------
 # Points attached to bodies: positions and Jacobians, vectorized
 # --------------------------------------------------------------------------------------------
@@ -141,23 +199,7 @@ class _PointSet:
 
     def jacobians(self, J: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """(n, 3, nv): v_p = v_O + ω × p, from the WORLD-frame joint Jacobian J (6 × nv)."""
-        Jv, Jw = J[:3], J[3:]
-        # ω × p = -p × ω  →  column-wise cross product
-        cross = np.cross(Jw.T[None, :, :], pos[:, None, :])  # (n, nv, 3)
-        Jp = (Jv.T[None, :, :] + cross).transpose(0, 2, 1)
-        return Jp * self.support[:, None, :]
-
-
-def _joint_frames(model: Model, data, joints):
-    pm = model.pin_model
-    rot = np.zeros((pm.njoints, 3, 3))
-    trans = np.zeros((pm.njoints, 3))
-    rot[0] = np.eye(3)
-    for j in joints:
-        M = data.oMi[int(j)]
-        rot[j] = M.rotation
-        trans[j] = M.translation
-    return rot, trans
+        return _point_jacobians(J, pos, self.support)
 
 
 # --------------------------------------------------------------------------------------------
@@ -237,9 +279,8 @@ class MusclePaths:
                     loc = np.asarray(p.location, float)
                 local = b.placement.act(loc)
                 pos = R @ local + t
-                Jv, Jw = J[:3], J[3:]
                 sup = _support_row(model, b.joint_id)
-                Jp = (Jv + np.cross(Jw.T, pos).T) * sup[None, :]
+                Jp = _point_jacobians(J, pos[None, :], sup[None, :])[0]
                 if extra is not None:
                     # add the moving point's own motion along its coordinate (full column(s))
                     k = ci[p.coordinate]
@@ -339,80 +380,83 @@ class _Constraints:
 
 
 class _ConstraintBuilder:
-    """Rows: 0–2 force along world x, y, z at the constraint point; 3–5 moment about world x, y, z."""
+    """Rows: 0–2 force along world x, y, z at the constraint point; 3–5 moment about world x, y, z.
+    Constraints come in batches of material points (one row block each), vectorized."""
 
-    def __init__(self, model: Model, J, rot, trans, data):
-        self.m, self.Jw, self.rot, self.trans, self.data = model, J, rot, trans, data
-        self.rows, self.drift, self.foot, self.axis, self.cidx = [], [], [], [], []
-        self.names = []
+    def __init__(self, model: Model, J, kin: _JointKinematics, support: np.ndarray):
+        self.m, self.Jw, self.kin, self.support = model, J, kin, support
+        self.blocks = []  # (J rows, drift, foot per row, axis per row, constraint index per row)
+        self.names: list[str] = []
         self.meas = {"r": np.zeros(3), "l": np.zeros(3)}
         self.un_tau = None
         self.un = {"r": np.zeros(3), "l": np.zeros(3)}
         self.roles = {"r": set(), "l": set()}
 
-    def world(self, joints, local):
-        return np.einsum("nij,nj->ni", self.rot[joints], local) + self.trans[joints]
+    def points(self, names, feet, joints, local, forces, axes=()):
+        """Material points (joints (n,), local (n, 3) in their joint frames) held still: 3 force
+        rows each, plus a moment row per world axis in ``axes`` (3, 4, 5 for x, y, z).
+        feet: the foot ("r"/"l") of each point."""
+        joints = np.asarray(joints, dtype=int)
+        n = len(joints)
+        if n == 0:
+            return
+        feet = np.asarray(feet)
+        P = self.kin.world(joints, local)
+        sup = self.support[joints]
+        Jl = _point_jacobians(self.Jw, P, sup)
+        al, aa = self.kin.classical_acc(joints, local)
+        rows, drift, axis = [Jl.reshape(3 * n, -1)], [al.reshape(-1)], [np.tile([0, 1, 2], n)]
+        cidx = [np.repeat(np.arange(len(self.names), len(self.names) + n), 3)]
+        for ax in axes:
+            rows.append(self.Jw[ax][None, :] * sup)
+            drift.append(aa[:, ax - 3])
+            axis.append(np.full(n, ax))
+            cidx.append(np.arange(len(self.names), len(self.names) + n))
+        rowfeet = [np.repeat(feet, 3)] + [feet] * len(axes)
+        self.blocks.append((np.vstack(rows) if axes else rows[0], np.concatenate(drift),
+                            np.concatenate(rowfeet), np.concatenate(axis), np.concatenate(cidx)))
+        self.names.extend(names)
+        forces = np.asarray(forces, float).reshape(-1, 3)
+        for foot in ("r", "l"):
+            sel = feet == foot
+            if sel.any():
+                self.meas[foot] = self.meas[foot] + forces[sel].sum(axis=0)
 
-    def _jac(self, jid, P):
-        sup = _support_row(self.m, int(jid))
-        Jv, Jw = self.Jw[:3], self.Jw[3:]
-        return (Jv + np.cross(Jw.T, P).T) * sup, Jw * sup
-
-    def _acc(self, jid, local):
-        """Classical linear and angular acceleration (world) of a material point (data.v, data.a)."""
-        v, a = self.data.v[int(jid)], self.data.a[int(jid)]
-        w = v.angular
-        vp = v.linear + np.cross(w, local)
-        ap = a.linear + np.cross(a.angular, local) + np.cross(w, vp)
-        R = self.rot[int(jid)]
-        return R @ ap, R @ a.angular
-
-    def point(self, name, foot, jid, local, force, rows=(0, 1, 2)):
-        self.at(name, foot, int(jid), np.asarray(local), force, np.zeros(3), rows)
-
-    def at_world_point(self, name, foot, body, P, force, moment, axes):
+    def at_world_point(self, name, foot, body, P, force, axes):
         jid = self.m.bodies[body].joint_id
-        local = self.rot[jid].T @ (np.asarray(P) - self.trans[jid])
-        self.at(name, foot, jid, local, force, moment, (0, 1, 2) + tuple(axes))
-
-    def at(self, name, foot, jid, local, force, moment, rows):
-        P = self.rot[jid] @ local + self.trans[jid]
-        Jl, Ja = self._jac(jid, P)
-        al, aa = self._acc(jid, local)
-        c = len(self.names)
-        self.names.append(name)
-        for r in rows:
-            self.rows.append(Jl[r] if r < 3 else Ja[r - 3])
-            self.drift.append(al[r] if r < 3 else aa[r - 3])
-            self.foot.append(foot)
-            self.axis.append(r)
-            self.cidx.append(c)
-        self.meas[foot] = self.meas[foot] + np.asarray(force, float)
+        local = self.kin.rot[jid].T @ (np.asarray(P, float) - self.kin.trans[jid])
+        self.points([name], [foot], [jid], local[None, :], np.asarray(force)[None, :], axes)
 
     def unenforced(self, foot, jid, local, force, moment):
-        P = self.rot[int(jid)] @ local + self.trans[int(jid)]
-        Jl, Ja = self._jac(jid, P)
-        t = Jl.T @ force + Ja.T @ moment
+        P = self.kin.world(np.array([jid]), np.asarray(local)[None, :])
+        sup = self.support[[jid]]
+        Jl = _point_jacobians(self.Jw, P, sup)[0]
+        t = Jl.T @ force + (self.Jw[3:] * sup).T @ moment
         self.un_tau = t if self.un_tau is None else self.un_tau + t
         self.un[foot] = self.un[foot] + force
         self.meas[foot] = self.meas[foot] + np.asarray(force, float)
 
     def done(self) -> _Constraints:
-        nr, nv = len(self.rows), self.m.pin_model.nv
-        J = np.array(self.rows).reshape(nr, nv)
-        axis = np.array(self.axis, dtype=int)
-        foot = np.array(self.foot)
-        sum_r, sum_l = np.zeros((nr, 3)), np.zeros((nr, 3))
+        nv = self.m.pin_model.nv
+        if self.blocks:
+            J = np.vstack([b[0] for b in self.blocks])
+            drift = np.concatenate([b[1] for b in self.blocks])
+            foot = np.concatenate([b[2] for b in self.blocks])
+            axis = np.concatenate([b[3] for b in self.blocks])
+            ci = np.concatenate([b[4] for b in self.blocks])
+        else:
+            J, drift = np.zeros((0, nv)), np.zeros(0)
+            foot, axis, ci = np.zeros(0, dtype="<U1"), np.zeros(0, int), np.zeros(0, int)
+        nr, nc = len(drift), len(self.names)
         lin = axis < 3
-        sum_r[lin & (foot == "r"), axis[lin & (foot == "r")]] = 1.0
-        sum_l[lin & (foot == "l"), axis[lin & (foot == "l")]] = 1.0
-        nc = len(self.names)
+        sum_r, sum_l = np.zeros((nr, 3)), np.zeros((nr, 3))
+        r_, l_ = lin & (foot == "r"), lin & (foot == "l")
+        sum_r[r_, axis[r_]] = 1.0
+        sum_l[l_, axis[l_]] = 1.0
         pr = np.zeros((nr, 3 * nc))
-        ci = np.array(self.cidx, dtype=int)
         pr[np.nonzero(lin)[0], 3 * ci[lin] + axis[lin]] = 1.0
-        return _Constraints(J, np.array(self.drift, float), sum_r, sum_l, pr, tuple(self.names),
-                            self.meas["r"], self.meas["l"], self.un_tau, self.un["r"],
-                            self.un["l"], self.roles)
+        return _Constraints(J, drift, sum_r, sum_l, pr, tuple(self.names), self.meas["r"],
+                            self.meas["l"], self.un_tau, self.un["r"], self.un["l"], self.roles)
 
 
 # --------------------------------------------------------------------------------------------
@@ -454,10 +498,21 @@ class Decomposer:
         self.contact_index = {c.name: i for i, c in enumerate(model.contacts)}
         self.contact_foot = np.array([c.foot for c in model.contacts])
         self.contact_role = [c.role for c in model.contacts]
+        self.contact_names_ = [c.name for c in model.contacts]
         self.events = GaitEvents()
-        self._joints = np.unique(np.concatenate([self.paths.joints_used, self.contacts.joints_used,
-                                                 np.array([0])]))
         self._maps: dict = {}
+        pm = model.pin_model
+        self._kin = _JointKinematics(pm.njoints, range(pm.njoints))
+        self._support = np.zeros((pm.njoints, pm.nv))
+        for j in range(1, pm.njoints):
+            self._support[j] = _support_row(model, j)
+        feet = []
+        for foot in ("r", "l"):
+            idx = np.nonzero(self.contact_foot == foot)[0]
+            if len(idx):
+                hb = model.contacts[idx[0]].body  # the hindfoot: the body of the foot's first point
+                feet.append((foot, idx, np.array([i for i in idx if model.contacts[i].body == hb])))
+        self._feet = feet
         nm, na = len(model.muscles), len(model.actuators)
         self.cols = _Columns(slice(0, nm), slice(nm, nm + na), nm + na, nm + na + 1, nm + na + 2,
                              nm + na + 3, nm + na + 4)
@@ -535,10 +590,11 @@ class Decomposer:
         pin.forwardKinematics(pm, data, qf, vf, af)
         pin.computeJointJacobians(pm, data)
         J = data.J.copy()
-        rot, trans = _joint_frames(m, data, self._joints)
+        kin = self._kin.update(data)
+        rot, trans = kin.rot, kin.trans
 
         # the enforced contact constraints (rows of J) and the forces measured on them
-        con = self._constraints(st, cmap, J, rot, trans)
+        con = self._constraints(st, cmap, J, kin)
         Je, drift, ne = con.J, con.drift, len(con.drift)
 
         # dynamics, Eq. 1: I(q), gravity G, velocity C(q, q̇²)
@@ -625,7 +681,7 @@ class Decomposer:
         return (V * w) @ V.T
 
     # ---- contact constraints --------------------------------------------------------------------
-    def _constraints(self, st: GaitState, cmap, J, rot, trans) -> "_Constraints":
+    def _constraints(self, st: GaitState, cmap, J, kin: _JointKinematics) -> _Constraints:
         """The enforced constraints of this frame under the contact model, as rows of J.
 
         points (seed, model a): each contact point whose fz exceeds the threshold, 3 rows.
@@ -634,65 +690,64 @@ class Decomposer:
         weld (model c): a foot in foot-flat (heel and front of the hindfoot loaded) has its
           hindfoot welded (6 rows at the centre of pressure); other loaded points as in (a).
         States with force-plate loads only (recordings) use the rolling contact.
+        Forces below the threshold are applied as they are (contributor contact_unenforced).
         """
         m = self.model
         thresh = self.threshold_bw * m.body_weight
-        b = _ConstraintBuilder(m, J, rot, trans, self.data)
+        b = _ConstraintBuilder(m, J, kin, self._support)
+        cj, cl = self.contacts.joint, self.contacts.local
         if len(st.contact_names):
             f_all = np.zeros((len(m.contacts), 3))
             f_all[cmap] = st.contact_forces
             loaded = f_all[:, 2] > thresh
             covered = np.zeros(len(m.contacts), dtype=bool)
-            for foot in ("r", "l"):
-                idx = np.nonzero(self.contact_foot == foot)[0]
+            if self.contact_model == "points":  # the seed's: all loaded points in one batch
+                li = np.nonzero(loaded)[0]
+                for i in li:
+                    b.roles[self.contact_foot[i]].add(self.contact_role[i])
+                b.points([self.contact_names_[i] for i in li], self.contact_foot[li], cj[li],
+                         cl[li], f_all[li])
+                covered[li] = True
+            for foot, idx, hind in (() if self.contact_model == "points" else self._feet):
                 li = idx[loaded[idx]]
-                roles = {self.contact_role[i] for i in li}
-                b.roles[foot] = roles
                 if not len(li):
                     continue
+                roles = {self.contact_role[i] for i in li}
+                b.roles[foot] = roles
                 mode = self.contact_model
                 if mode == "weld" and not _flat(roles):
                     mode = "points"
-                if mode == "points":
-                    for i in li:
-                        c = m.contacts[i]
-                        b.point(c.name, foot, self.contacts.joint[i], self.contacts.local[i],
-                                f_all[i], rows=(0, 1, 2))
+                if mode != "points":
+                    pts = (hind if mode == "weld" else idx)
+                    pts = pts[f_all[pts, 2] != 0.0]
+                    fh = f_all[pts]
+                    pos = kin.world(cj[pts], cl[pts])
+                    cop = (pos * fh[:, 2:3]).sum(axis=0) / fh[:, 2].sum()
+                    axes = (5,) if mode == "rolling" else (3, 4, 5)
+                    b.at_world_point(f"{mode}_{foot}", foot, m.contacts[hind[0]].body, cop,
+                                     fh.sum(axis=0), axes)
+                    covered[pts] = True
+                    li = li[~covered[li]]  # a loaded toe point of a welded foot
+                if len(li):
+                    b.points([m.contacts[i].name for i in li], self.contact_foot[li], cj[li],
+                             cl[li], f_all[li])
                     covered[li] = True
-                    continue
-                hind = [i for i in idx if m.contacts[i].body == m.contacts[idx[0]].body] \
-                    if mode == "weld" else list(idx)
-                hind = np.array([i for i in hind if f_all[i].any()], dtype=int)
-                pos = b.world(self.contacts.joint[hind], self.contacts.local[hind])
-                fh = f_all[hind]
-                cop = (pos * fh[:, 2:3]).sum(axis=0) / fh[:, 2].sum()
-                moment = np.cross(pos - cop, fh).sum(axis=0)
-                body = m.contacts[idx[0]].body
-                axes = (5,) if mode == "rolling" else (3, 4, 5)
-                b.at_world_point(f"{mode}_{foot}", foot, body, cop, fh.sum(axis=0), moment, axes)
-                covered[hind] = True
-                for i in li:  # a loaded toe point of a welded foot
-                    if not covered[i]:
-                        c = m.contacts[i]
-                        b.point(c.name, foot, self.contacts.joint[i], self.contacts.local[i],
-                                f_all[i], rows=(0, 1, 2))
-                        covered[i] = True
-            rest = np.nonzero(~covered & np.any(f_all != 0.0, axis=1))[0]
-            for i in rest:
-                b.unenforced(self.contact_foot[i], self.contacts.joint[i], self.contacts.local[i],
-                             f_all[i], np.zeros(3))
+            for i in np.nonzero(~covered & np.any(f_all != 0.0, axis=1))[0]:
+                b.unenforced(self.contact_foot[i], cj[i], cl[i], f_all[i], np.zeros(3))
         elif len(st.foot_names):
-            for foot, body, F, cop, T in zip(st.foot_names, st.foot_bodies or (None,) * 2,
-                                             st.foot_forces, st.foot_cops, st.foot_torques):
-                body = body or self._foot_body(foot)
+            bodies = st.foot_bodies or tuple(self._foot_body(f) for f in st.foot_names)
+            for foot, body, F, cop, T in zip(st.foot_names, bodies, st.foot_forces,
+                                             st.foot_cops, st.foot_torques):
+                if foot not in ("r", "l"):
+                    raise StateError(f"foot_loads: foot {foot!r} is not 'r' or 'l'")
                 if body not in m.bodies:
                     raise StateError(f"foot_loads: body {body!r} unknown to model {m.name}")
                 if F[2] > thresh:
                     b.roles[foot] = {"heel"}
-                    b.at_world_point(f"rolling_{foot}", foot, body, cop, F, T, (5,))
+                    b.at_world_point(f"rolling_{foot}", foot, body, cop, F, (5,))
                 elif F.any() or T.any():
                     jid = m.bodies[body].joint_id
-                    local = rot[jid].T @ (cop - trans[jid])
+                    local = kin.rot[jid].T @ (cop - kin.trans[jid])
                     b.unenforced(foot, jid, local, F, T)
         else:
             raise StateError("contact_points and foot_loads: both empty; a state needs its "

@@ -3,9 +3,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
 
 from .errors import InputError
+
+
+_UNIQUE_NAMES: set = set()  # name tuples already checked for repeats
 
 
 class StateError(InputError):
@@ -88,20 +93,27 @@ class GaitState:
                 raise StateError(f"{name}: {len(arr)} values for {want} {names}")
             if len(arr) > max_len:
                 raise StateError(f"{name}: {len(arr)} values, more than {max_len}")
-            if not np.all(np.isfinite(arr)):
-                raise StateError(f"{name}: not finite (NaN or inf)")
+        # one pass over every value: a NaN or inf anywhere makes the sum non-finite
+        total = sum(float(np.add.reduce(a, axis=None)) for _, a, _, _ in checks)
+        if not math.isfinite(total):
+            for name, arr, _, _ in checks:
+                if not np.all(np.isfinite(arr)):
+                    raise StateError(f"{name}: not finite (NaN or inf)")
         if self.contact_feet and len(self.contact_feet) != len(self.contact_names):
             raise StateError(f"contact_feet: {len(self.contact_feet)} values for "
                              f"{len(self.contact_names)} contact_names")
         if self.foot_bodies and len(self.foot_bodies) != len(self.foot_names):
             raise StateError(f"foot_bodies: {len(self.foot_bodies)} values for "
                              f"{len(self.foot_names)} foot_names")
-        for names, what in ((self.coordinate_names, "coordinate_names"),
-                            (self.muscle_names, "muscle_names"),
-                            (self.actuator_names, "actuator_names"),
-                            (self.contact_names, "contact_names")):
-            if len(set(names)) != len(names):
-                raise StateError(f"{what}: names repeated")
+        key = (self.coordinate_names, self.muscle_names, self.actuator_names, self.contact_names)
+        if key not in _UNIQUE_NAMES:
+            for names, what in zip(key, ("coordinate_names", "muscle_names", "actuator_names",
+                                         "contact_names")):
+                if len(set(names)) != len(names):
+                    raise StateError(f"{what}: names repeated")
+            if len(_UNIQUE_NAMES) > 256:
+                _UNIQUE_NAMES.clear()
+            _UNIQUE_NAMES.add(key)
         if not (np.isfinite(self.body_weight) or np.isnan(self.body_weight)) or self.body_weight < 0:
             raise StateError("body_weight: negative or infinite")
         return self
