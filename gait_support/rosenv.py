@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import sys
-import sysconfig
 from pathlib import Path
 
 PROFILE_NAME = "fastdds_localhost.xml"
@@ -28,7 +27,7 @@ _BOOTSTRAP_MARK = "_ROS_WHEELS_BOOTSTRAP_COMPLETE"
 
 def _share_dirs() -> list[Path]:
     """Candidate install prefixes' ``share/gait_support`` directories (venv, then AMENT_PREFIX_PATH)."""
-    prefixes = [Path(sys.prefix), Path(sysconfig.get_paths()["data"])]
+    prefixes = [Path(sys.prefix)]
     prefixes += [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     out, seen = [], set()
     for p in prefixes:

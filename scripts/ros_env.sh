@@ -1,3 +1,4 @@
+#!/usr/bin/env bash
 # ROS 2 environment for gait_support in a shell: loopback-only Fast DDS, domain, log dir.
 # The same variables as gait_support.rosenv.ros_environment().
 #

@@ -1,0 +1,160 @@
+"""Boilerplate every gait_support node uses: environment, init, spin, shutdown without races.
+
+``rclpy.spin`` with ``except KeyboardInterrupt`` exits 1 now and then on SIGINT/SIGTERM ("publisher's
+context is invalid": rclpy's own signal handler shuts the context down while a callback still runs).
+Here rclpy installs no signal handler; ours only sets a flag, the loop spins in short slices and
+stops between callbacks, and then the node is destroyed and rclpy shut down in order. A signal is a
+normal way to stop: exit code 0.
+
+    def main(argv=None):
+        return run_node(lambda args: MyNode(args), argv)
+
+    if __name__ == "__main__":
+        sys.exit(main())
+
+A node may set ``self.finished = True`` to end the loop itself (e.g. a replay at the end of its
+file) and ``self.exit_code`` to choose the exit code; ``on_shutdown()``, if it has one, runs after the
+last callback and before the node is destroyed (close files there).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import threading
+import traceback
+from typing import Callable, Sequence
+
+from .. import rosenv
+from .. import topics as T
+
+log = logging.getLogger("gait_support.nodes")
+
+SPIN_SLICE_S = 0.05  # longest wait for one spin_once: bounds the reaction time to a signal
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (or by hand); remembers the signal."""
+
+    def __init__(self):
+        self._ev = threading.Event()
+        self.signum: int | None = None
+
+    def set(self, signum: int | None = None):
+        if self.signum is None:
+            self.signum = signum
+        self._ev.set()
+
+    def is_set(self) -> bool:
+        return self._ev.is_set()
+
+
+def install_signal_handlers(flag: StopFlag, signals=(signal.SIGINT, signal.SIGTERM)) -> dict:
+    """Make each signal set ``flag``; returns the previous handlers."""
+    old = {}
+    for s in signals:
+        old[s] = signal.signal(s, lambda signum, frame: flag.set(signum))
+    return old
+
+
+def ensure_ros_environment() -> None:
+    """Fill in the project's ROS variables this process lacks (loopback-only DDS by default).
+
+    Variables already set win. Must run before ``rclpy.init``.
+    """
+    for k, v in rosenv.ros_environment().items():
+        os.environ.setdefault(k, v)
+
+
+def qos_profile(topic_or_qos):
+    """An rclpy QoSProfile from a project topic name or a dict like gait_support.topics.QOS."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    q = T.qos_for(topic_or_qos) if isinstance(topic_or_qos, str) else dict(topic_or_qos)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if q["history"] == "keep_all" else HistoryPolicy.KEEP_LAST,
+        depth=int(q["depth"]),
+        reliability=(ReliabilityPolicy.BEST_EFFORT if q["reliability"] == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if q["durability"] == "transient_local"
+                    else DurabilityPolicy.VOLATILE),
+    )
+
+
+def make_executor(kind: str = "single"):
+    """``single``: rclpy SingleThreadedExecutor; ``events``: rclpy.experimental.EventsExecutor."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+def run_node(node_factory: Callable[[list], object], args: Sequence[str] | None = None, *,
+             executor: str | None = None, spin_slice_s: float = SPIN_SLICE_S) -> int:
+    """Initialize rclpy, build the node, spin until a signal or ``node.finished``, shut down.
+
+    ``node_factory(argv)`` gets the command line without ROS arguments and without the program
+    name, and returns an rclpy Node. ``args``: the full command line (default ``sys.argv``).
+    ``executor``: "single" (default) or "events" (env ``GAIT_SUPPORT_EXECUTOR`` otherwise).
+    Returns the exit code: 0 after a signal or a clean finish, ``node.exit_code`` if the node set
+    one, 1 if building or spinning the node raised, 2 if rclpy could not start.
+    """
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import remove_ros_args
+
+    args = list(sys.argv if args is None else args)
+    kind = executor or os.environ.get("GAIT_SUPPORT_EXECUTOR", "single")
+    flag = StopFlag()
+    old = install_signal_handlers(flag)
+    ensure_ros_environment()
+    node = ex = None
+    code = 0
+    try:
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except Exception as e:
+            print(f"{os.path.basename(args[0]) if args else 'node'}: cannot start ROS 2: {e}",
+                  file=sys.stderr)
+            return 2
+        try:
+            node = node_factory(remove_ros_args(args)[1:])
+            if flag.is_set():
+                return 0
+            ex = make_executor(kind)
+            ex.add_node(node)
+            while not flag.is_set() and not getattr(node, "finished", False):
+                ex.spin_once(timeout_sec=spin_slice_s)
+            code = int(getattr(node, "exit_code", 0) or 0)
+        except Exception:
+            if flag.is_set():  # an error caused by the shutdown itself is not a failure
+                log.debug("exception while stopping:\n%s", traceback.format_exc())
+            else:
+                traceback.print_exc()
+                code = 1
+        finally:
+            if node is not None and hasattr(node, "on_shutdown"):
+                try:
+                    node.on_shutdown()
+                except Exception:
+                    traceback.print_exc()
+                    code = code or 1
+            if ex is not None:
+                try:
+                    ex.shutdown(timeout_sec=1.0)
+                except Exception:
+                    pass
+            if node is not None:
+                try:
+                    node.destroy_node()
+                except Exception:
+                    pass
+            rclpy.try_shutdown()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code
