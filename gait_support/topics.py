@@ -9,6 +9,7 @@ STATE = "/gait_support/state"
 LAYOUT = "/gait_support/layout"
 SUPPORT = "/gait_support/support"
 STATUS = "/gait_support/status"
+GROUPS_PREFIX = "/gait_support/groups"  # std_msgs/Float64 per muscle group, e.g. .../SOL_r, .../total
 
 GAIT_STATE = "gait_support_msgs/msg/GaitState"
 SUPPORT_LAYOUT = "gait_support_msgs/msg/SupportLayout"
