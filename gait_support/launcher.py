@@ -1,0 +1,119 @@
+"""``gait-support run``: the three nodes as separate processes, started and stopped together.
+
+The replay waits until the decomposition node and the logger are subscribed, publishes the bag,
+and exits; the decomposition node and the logger stop by themselves once they have handled every
+state (``stop_after``), so nothing is cut off. Ctrl-C (or SIGTERM) stops all three cleanly.
+Each child inherits the whole environment plus the project's loopback-only DDS settings.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import rosenv
+from .errors import InputError
+
+
+@dataclass
+class RunResult:
+    mcap: Path
+    rrd: Path | None
+    states: int
+    codes: dict
+
+
+def count_states(bag_path) -> int:
+    from . import bag
+    from .topics import STATE
+    n = 0
+    for _ in bag.BagReader(bag_path).raw_messages([STATE]):
+        n += 1
+    return n
+
+
+def _param(name, value) -> list[str]:
+    if isinstance(value, bool):
+        value = "true" if value else "false"
+    return ["-p", f"{name}:={value}"]
+
+
+def _cmd(module: str, params: dict) -> list[str]:
+    args = [sys.executable, "-m", f"gait_support.nodes.{module}", "--ros-args"]
+    for k, v in params.items():
+        args += _param(k, v)
+    return args
+
+
+def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_connect="",
+              contact_model="points", domain_id=None, loop=False, timeout_s=None,
+              quiet=False) -> RunResult:
+    bag_path, out_dir = Path(bag_path), Path(out_dir)
+    if not bag_path.is_file():
+        raise InputError(f"{bag_path}: no such bag")
+    n = count_states(bag_path)
+    if n == 0:
+        raise InputError(f"{bag_path}: no gait states on /gait_support/state")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mcap = out_dir / "support.mcap"
+    rrd_path = out_dir / "support.rrd" if rrd else None
+    env = dict(os.environ)
+    env.update(rosenv.ros_environment(domain_id=domain_id,
+                                      log_dir=str(out_dir / "ros_log")))
+    stop = 0 if loop else n
+    procs = {
+        "logger": _cmd("logger", {"output": str(mcap), "rrd": str(rrd_path or ""),
+                                  "rerun_connect": rerun_connect, "stop_after": stop}),
+        "decomposition": _cmd("decomposition", {"model": model, "contact_model": contact_model,
+                                                "stop_after": stop}),
+        "replay": _cmd("replay", {"bag": str(bag_path.resolve()), "rate": rate, "loop": loop,
+                                  "wait_for_subscribers": 2,
+                                  "wait_for_support_subscribers": 1, "linger": 0.5}),
+    }
+    out = subprocess.DEVNULL if quiet else None
+    running: dict[str, subprocess.Popen] = {}
+    stopping = {"flag": False}
+
+    def on_signal(signum, frame):
+        stopping["flag"] = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    codes = {}
+    try:
+        for name in ("logger", "decomposition", "replay"):
+            running[name] = subprocess.Popen(procs[name], env=env, stdout=out, stderr=out,
+                                             start_new_session=True)
+        limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * n / 100.0 / max(rate, 0.05)
+        t0 = time.monotonic()
+        while running and not stopping["flag"]:
+            for name, p in list(running.items()):
+                if p.poll() is not None:
+                    codes[name] = p.returncode
+                    del running[name]
+                    if p.returncode != 0:  # one failed: stop the others
+                        stopping["flag"] = True
+            if not loop and time.monotonic() - t0 > limit:
+                print(f"gait-support run: still running after {limit:.0f} s; stopping",
+                      file=sys.stderr)
+                stopping["flag"] = True
+            time.sleep(0.05)
+    finally:
+        # replay first, then the decomposition, then the logger (it must see the last frames)
+        for name in ("replay", "decomposition", "logger"):
+            p = running.get(name)
+            if p is None:
+                continue
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+            try:
+                codes[name] = p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes[name] = p.wait()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return RunResult(mcap, rrd_path, n, codes)

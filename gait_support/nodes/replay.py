@@ -1,0 +1,125 @@
+"""Replay node: publishes the gait states of a bag at the recorded rate.
+
+Publishes /gait_support/state (gait_support_msgs/GaitState).
+
+Parameters (config/replay.yaml): bag (an MCAP of GaitState: simulated, or made by
+``gait-support import-opensim``), rate (factor on the recorded rate; 0 = as fast as possible),
+loop, start / end (trial time, s; end < 0: to the end), restamp (header stamp = now; else the
+recorded stamp), wait_for_subscribers (publish nothing until this many subscribers matched, up to
+wait_timeout s), wait_for_support_subscribers (and this many on /gait_support/support), linger (s to stay up after the last state so reliable delivery completes).
+
+Each loop adds the bag's duration to trial_time, so time keeps increasing across loops.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from .. import topics as T
+from .common import qos_profile, run_node
+
+
+def _node_class():
+    from rclpy.node import Node
+
+    from gait_support_msgs.msg import GaitState
+
+    from .. import bag
+    from ..messages import fill_ros_msg, state_to_fields
+
+    class ReplayNode(Node):
+        def __init__(self):
+            super().__init__("gait_support_replay")
+            p = self.declare_parameter
+            self.bag = p("bag", "").value
+            self.rate = float(p("rate", 1.0).value)
+            self.loop = bool(p("loop", False).value)
+            self.start = float(p("start", 0.0).value)
+            self.end = float(p("end", -1.0).value)
+            self.restamp = bool(p("restamp", True).value)
+            self.wait_for = int(p("wait_for_subscribers", 0).value)
+            self.wait_support = int(p("wait_for_support_subscribers", 0).value)
+            self.wait_timeout = float(p("wait_timeout", 10.0).value)
+            self.linger = float(p("linger", 1.0).value)
+            if not self.bag:
+                raise SystemExit("replay: parameter 'bag' is required (an MCAP of GaitState)")
+            states = [s for s in bag.read_states(self.bag)
+                      if s.time >= self.start and (self.end < 0 or s.time <= self.end)]
+            if not states:
+                raise SystemExit(f"replay: {self.bag}: no gait states in "
+                                 f"[{self.start}, {self.end}] s")
+            self.fields = [state_to_fields(s) for s in states]
+            self.times = [s.time for s in states]
+            dts = [b - a for a, b in zip(self.times, self.times[1:])]
+            self.period = (sorted(dts)[len(dts) // 2] if dts else 0.01)
+            self.duration = self.times[-1] - self.times[0] + self.period
+            self.pub = self.create_publisher(GaitState, T.STATE, qos_profile(T.STATE))
+            self.msg = GaitState()
+            self.i = 0
+            self.loops = 0
+            self.sent = 0
+            self.t0 = None
+            self.waited = time.monotonic()
+            self.done_at = None
+            self.get_logger().info(f"{self.bag}: {len(states)} states, "
+                                   f"{self.times[0]:.3f}–{self.times[-1]:.3f} s, rate ×{self.rate:g}"
+                                   f"{', looping' if self.loop else ''}")
+            self.create_timer(min(self.period / max(self.rate, 1e-9), 0.01) if self.rate > 0
+                              else 0.001, self.tick)
+
+        def tick(self):
+            now = time.monotonic()
+            if self.done_at is not None:
+                if now - self.done_at >= self.linger:
+                    self.finished = True
+                return
+            if self.t0 is None:
+                ready = (self.pub.get_subscription_count() >= self.wait_for
+                         and self.count_subscribers(T.SUPPORT) >= self.wait_support)
+                if not ready and now - self.waited < self.wait_timeout:
+                    self._ready_at = None
+                    return
+                if ready and self.wait_for:
+                    # matched; give the other endpoints (support → logger) a moment to match too
+                    self._ready_at = getattr(self, "_ready_at", None) or now
+                    if now - self._ready_at < 0.5:
+                        return
+                elif not ready:
+                    self.get_logger().warning("subscribers missing after "
+                                              f"{self.wait_timeout:g} s; publishing anyway")
+                self.t0 = now
+            # publish every state that is due (several per tick at high rates)
+            while True:
+                t_rel = (self.times[self.i] - self.times[0]) + self.loops * self.duration
+                due = self.t0 + (t_rel / self.rate if self.rate > 0 else 0.0)
+                if due > time.monotonic():
+                    return
+                f = dict(self.fields[self.i])
+                f["trial_time"] = self.times[self.i] + self.loops * self.duration
+                if self.restamp:
+                    f["header"] = dict(f["header"])
+                    ns = time.time_ns()
+                    f["header"]["stamp"] = {"sec": ns // 1_000_000_000,
+                                            "nanosec": ns % 1_000_000_000}
+                self.pub.publish(fill_ros_msg(self.msg, f))
+                self.sent += 1
+                self.i += 1
+                if self.i == len(self.times):
+                    self.i = 0
+                    if not self.loop:
+                        self.done_at = time.monotonic()
+                        self.get_logger().info(f"replay done: {self.sent} states published")
+                        return
+                    self.loops += 1
+                if self.rate <= 0 and self.sent % 50 == 0:
+                    return  # let the executor breathe
+
+    return ReplayNode
+
+
+def main(argv=None) -> int:
+    return run_node(lambda args: _node_class()(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
