@@ -15,6 +15,9 @@ from pathlib import Path
 from .errors import InputError as UserError
 
 
+DEFAULT_BAG = Path(__file__).resolve().parent.parent / "bags" / "normal_walk.mcap"
+
+
 def _model(spec: str):
     from .model import load_model
     return load_model(spec)
@@ -49,10 +52,11 @@ def cmd_decompose(a) -> int:
     from .batch import BatchStats, CsvWriter, decompose_stream
     from .decomposition import Decomposer
     from .messages import contributions_to_fields, layout_to_fields
-    from .topics import LAYOUT_TOPIC, SUPPORT_TOPIC
+    from .topics import LAYOUT as LAYOUT_TOPIC, SUPPORT as SUPPORT_TOPIC
 
     model = _model(a.model)
-    dec = Decomposer(model, threshold_bw=a.threshold_bw, regularization=a.regularization)
+    dec = Decomposer(model, threshold_bw=a.threshold_bw, regularization=a.regularization,
+                     contact_model=a.contact_model)
     stats = BatchStats()
     csvw = CsvWriter(a.csv) if a.csv else None
     prog = Progress(f"decompose {a.input}")
@@ -62,8 +66,8 @@ def cmd_decompose(a) -> int:
 
     out = bag.BagWriter(a.output)
     try:
-        out.add_topic(LAYOUT_TOPIC, "gait_support_msgs/msg/SupportLayout", latched=True)
-        out.add_topic(SUPPORT_TOPIC, "gait_support_msgs/msg/SupportContributions")
+        out.add_topic(LAYOUT_TOPIC)
+        out.add_topic(SUPPORT_TOPIC)
         layout_written = None
         for r in decompose_stream(bag.read_states(a.input), dec, stats, rejected):
             t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
@@ -86,6 +90,46 @@ def cmd_decompose(a) -> int:
     return 0 if stats.frames or not stats.rejected else 1
 
 
+def _summarize(mcap, out_dir: Path, foot: str = "r") -> str:
+    from . import bag, report, summary
+    s = summary.collect(bag.read_support(mcap))
+    png = out_dir / "summary.png"
+    report.draw(s, png, foot=foot)
+    return summary.format_table(s) + f"\nSummary figure: {png}"
+
+
+def cmd_run(a) -> int:
+    from .launcher import run_graph
+    out = Path(a.output)
+    r = run_graph(a.bag, out, model=a.model, rate=a.rate, rrd=not a.no_rrd,
+                  rerun_connect=a.rerun_connect, contact_model=a.contact_model,
+                  domain_id=a.domain_id, loop=a.loop, quiet=a.quiet)
+    bad = {k: v for k, v in r.codes.items() if v not in (0,)}
+    print(f"{r.mcap}: {r.states} states replayed; exit codes {r.codes}")
+    if r.rrd:
+        print(f"Rerun recording: {r.rrd}  (view: .venv/bin/rerun {r.rrd})")
+    if r.mcap.exists():
+        print(_summarize(r.mcap, out))
+    return 1 if bad else 0
+
+
+def cmd_demo(a) -> int:
+    a.bag = a.bag or str(DEFAULT_BAG)
+    if not Path(a.bag).exists():
+        raise UserError(f"{a.bag}: the bundled simulated walk is missing "
+                        "(make it with: gait-support simulate --output bags/normal_walk.mcap)")
+    return cmd_run(a)
+
+
+def cmd_report(a) -> int:
+    from . import bag, report, summary
+    s = summary.collect(bag.read_support(a.input))
+    report.draw(s, a.output, foot=a.foot)
+    print(summary.format_table(s))
+    print(f"{a.output} written")
+    return 0
+
+
 def cmd_simulate(a) -> int:
     from .simulate import main_simulate
     main_simulate(a.output, duration=a.duration, rate=a.rate, speed=a.speed)
@@ -94,7 +138,7 @@ def cmd_simulate(a) -> int:
 
 # ------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gait-support", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="gait-support", description="Which muscles hold a walking person up: decompose the vertical ground-reaction force (Anderson & Pandy 2003).")
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("decompose", help="decompose a bag of gait states (MCAP replay analysis)")
@@ -106,7 +150,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="enforce contact points whose vertical force exceeds this × BW (seed: 0.01)")
     d.add_argument("--regularization", type=float, default=0.0,
                    help="δ of Eq. 6's ε = δ·λmax(A)² (0: the exact ε → 0⁺ limit)")
+    d.add_argument("--contact-model", default="points", choices=("points", "rolling", "weld"),
+                   help="points: the seed's spring points; rolling: OpenSim IAA's rolling "
+                   "contact at the COP; weld: hindfoot welded in foot-flat")
     d.set_defaults(func=cmd_decompose)
+
+    for name, helptext in (("run", "replay a bag through the node suite (three processes)"),
+                           ("demo", "run the node suite on the bundled simulated walk")):
+        r = sub.add_parser(name, help=helptext)
+        if name == "run":
+            r.add_argument("bag", help="MCAP of GaitState")
+        else:
+            r.add_argument("--bag", default=None, help=f"default: {DEFAULT_BAG}")
+        r.add_argument("--output", "-o", default="out/run" if name == "run" else "out/demo",
+                       help="folder for support.mcap, support.rrd, summary.png")
+        r.add_argument("--model", default="default", help="'default' or an .osim file")
+        r.add_argument("--rate", type=float, default=1.0, help="factor on the recorded rate")
+        r.add_argument("--loop", action="store_true", help="replay until Ctrl-C")
+        r.add_argument("--contact-model", default="points", choices=("points", "rolling", "weld"))
+        r.add_argument("--no-rrd", action="store_true", help="no Rerun file")
+        r.add_argument("--rerun-connect", default="",
+                       help="also stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+        r.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: env or 0)")
+        r.add_argument("--quiet", action="store_true", help="hide the nodes' logs")
+        r.set_defaults(func=cmd_run if name == "run" else cmd_demo)
+
+    rp = sub.add_parser("report", help="draw the seed's figures from a support MCAP")
+    rp.add_argument("input", help="MCAP with /gait_support/support and /gait_support/layout")
+    rp.add_argument("--output", "-o", default="report.png", help=".png or .pdf")
+    rp.add_argument("--foot", default="r", choices=("r", "l"))
+    rp.set_defaults(func=cmd_report)
 
     s = sub.add_parser("simulate", help="simulate normal walking on the default model")
     s.add_argument("--output", "-o", required=True, help="MCAP of GaitState to write")

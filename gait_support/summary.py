@@ -1,0 +1,122 @@
+"""Stance phases from gait events, and the peak contribution of each major group in each phase
+(seed Fig. 3: early stance HS→CTO, mid-stance CTO→HO, late stance HO→TO). Pure Python."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MAJOR = ("DF", "GMAX", "VAS", "GMEDA", "GMEDP", "SOL", "GAS", "HAMS", "RF", "ADM", "ILPSO",
+         "ERCSPN")
+OTHERS = {"gravity": "gravity", "velocity": "velocity", "ligament": "ligaments",
+          "inertial": "inertial"}
+PHASES = ("early", "mid", "late")
+FOOT_NAME = {"r": "right", "l": "left"}
+
+
+@dataclass
+class Series:
+    """A trial's support contributions as arrays: frames × contributors."""
+    layout: object
+    time: np.ndarray
+    fz_right: np.ndarray
+    fz_left: np.ndarray
+    fz_total: np.ndarray
+    com_az: np.ndarray
+    fz_per_newton: np.ndarray
+    measured: np.ndarray  # frames × 3: right, left, total
+    closure: np.ndarray
+    events: list
+
+    def fz(self, side: str) -> np.ndarray:
+        return self.fz_right if side == "r" else self.fz_left
+
+    def group(self, side_foot: str, *, kind=None, group=None, side=None) -> np.ndarray:
+        m = self.layout.mask(kind=kind, group=group, side=side)
+        return self.fz(side_foot)[:, m].sum(axis=1)
+
+
+def collect(frames) -> Series:
+    """Series from an iterable of (layout, frame) (bag.read_support) or of FrameResults."""
+    rows = []
+    layout = None
+    for item in frames:
+        lay, fr = item if isinstance(item, tuple) else (item.layout, item)
+        if layout is None:
+            layout = lay
+        elif lay.layout_id != layout.layout_id:
+            continue  # one layout per series
+        if hasattr(fr, "measured_fz_total"):
+            meas = (fr.measured_fz_right, fr.measured_fz_left, fr.measured_fz_total)
+        else:
+            meas = tuple(fr.measured)
+        rows.append((fr.time, fr.fz_right, fr.fz_left, fr.fz_total, fr.com_az, fr.fz_per_newton,
+                     meas, fr.closure_error, tuple(fr.events)))
+    if not rows:
+        raise ValueError("no support frames")
+    t, fr_, fl, ft, ca, pn, me, cl, ev = zip(*rows)
+    return Series(layout, np.array(t), np.array(fr_), np.array(fl), np.array(ft), np.array(ca),
+                  np.array(pn), np.array(me), np.array(cl), list(ev))
+
+
+def stances(s: Series, foot: str) -> list[dict]:
+    """Each complete stance of ``foot``: times of HS, CTO, HO, TO (CTO = the other foot's TO)."""
+    other = "l" if foot == "r" else "r"
+    out, cur = [], None
+    for t, ev in zip(s.time, s.events):
+        if f"HS_{foot}" in ev:
+            cur = {"HS": t}
+        if cur is None:
+            continue
+        if f"TO_{other}" in ev and "CTO" not in cur:
+            cur["CTO"] = t
+        if f"HO_{foot}" in ev and "HO" not in cur:
+            cur["HO"] = t
+        if f"TO_{foot}" in ev:
+            cur["TO"] = t
+            if "CTO" in cur and "HO" in cur:
+                out.append(cur)
+            cur = None
+    return out
+
+
+def phase_windows(st: dict) -> dict:
+    return {"early": (st["HS"], st["CTO"]), "mid": (st["CTO"], st["HO"]),
+            "late": (st["HO"], st["TO"])}
+
+
+def peak_table(s: Series) -> list[dict]:
+    """Rows: foot, contributor, and its peak vertical GRF on that foot (N) in each phase of the
+    first complete stance of each foot. Muscle groups are the ipsilateral ones."""
+    rows = []
+    for foot in ("r", "l"):
+        st = stances(s, foot)
+        if not st:
+            continue
+        win = phase_windows(st[0])
+        series = [(g, s.group(foot, kind="muscle", group=g, side=foot)) for g in MAJOR]
+        series += [(name, s.group(foot, kind=kind)) for kind, name in OTHERS.items()]
+        series.append(("measured", s.measured[:, 0 if foot == "r" else 1]))
+        for name, y in series:
+            row = {"foot": FOOT_NAME[foot], "contributor": name}
+            for ph, (a, b) in win.items():
+                sel = (s.time >= a) & (s.time <= b)
+                row[ph] = float(y[sel].max()) if sel.any() else float("nan")
+            rows.append(row)
+    return rows
+
+
+def format_table(s: Series) -> str:
+    rows = peak_table(s)
+    bw = s.layout.body_weight
+    lines = [f"Peak vertical-GRF contribution per stance phase (N; BW = {bw:.1f} N)",
+             f"{'foot':<6} {'contributor':<12} " + " ".join(f"{p:>9}" for p in PHASES)]
+    for r in rows:
+        lines.append(f"{r['foot']:<6} {r['contributor']:<12} "
+                     + " ".join(f"{r[p]:9.1f}" for p in PHASES))
+    if not rows:
+        lines.append("(no complete stance with HS, CTO, HO and TO in this trial)")
+    i = int(np.argmax(s.closure))
+    lines.append(f"Largest closure error |Σ contributions − measured|: {s.closure[i]:.3g} N "
+                 f"({s.closure[i] / bw:.3g} BW) at t = {s.time[i]:.3f} s, over {len(s.time)} frames")
+    return "\n".join(lines)
