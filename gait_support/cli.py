@@ -138,7 +138,9 @@ def cmd_simulate(a) -> int:
 
 # ------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gait-support", description="Which muscles hold a walking person up: decompose the vertical ground-reaction force (Anderson & Pandy 2003).")
+    p = argparse.ArgumentParser(
+        prog="gait-support", description="Which muscles hold a walking person up: decompose "
+        "the vertical ground-reaction force (Anderson & Pandy 2003).")
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("decompose", help="decompose a bag of gait states (MCAP replay analysis)")
