@@ -37,7 +37,7 @@ import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Header, Metadata, Schema
-from mcap.writer import CompressionType
+from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
 from . import __version__, topics as T
@@ -141,7 +141,10 @@ class BagWriter:
         except OSError as e:
             raise BagError(f"{self.path}: cannot create bag: {e.strerror}") from None
         self._stream = _FlushingStream(self._file)
+        # No attachment index: this writer has no attachments, and an empty attachment group
+        # makes validators report a summary offset pointing at a missing group.
         self._w = McapWriter(self._stream, chunk_size=chunk_size, compression=comp,
+                             index_types=IndexType.CHUNK | IndexType.MESSAGE | IndexType.METADATA,
                              enable_crcs=True)
         self._w.start(profile="ros2", library=f"gait_support/{__version__} (mcap python)")
         self._topics: dict[str, _Topic] = {}

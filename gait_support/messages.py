@@ -110,7 +110,7 @@ def msg_text(msgtype: str) -> str:
         + ", ".join(str(d) for d in _msg_dirs(pkg)))
 
 
-_FIELD = re.compile(r"^\s*([A-Za-z][\w/]*)(\[[^\]]*\])?\s+([A-Za-z]\w*)(\s*=.*|\s+.*)?$")
+_FIELD = re.compile(r"^\s*([A-Za-z][\w/]*(?:<=\d+)?)(\[[^\]]*\])?\s+([A-Za-z]\w*)(\s*=.*|\s+.*)?$")
 
 
 def field_types(text: str, package: str) -> list[str]:

@@ -1,0 +1,160 @@
+"""Message schemas and conversions: core types <-> field dicts <-> rclpy / mcap_ros2 messages."""
+import array
+
+import numpy as np
+import pytest
+
+from gait_support import messages as M, samples, topics as T
+from gait_support.state import GaitState
+
+from test_dds import assert_states_equal
+
+
+def test_schema_has_dependent_definitions_in_rosbag2_layout():
+    text = M.schema_text(T.GAIT_STATE)
+    blocks = text.split("\n" + "=" * 80 + "\n")
+    assert blocks[0].startswith("# One instant of a gait trial")
+    names = [b.splitlines()[0] for b in blocks[1:]]
+    assert names == ["MSG: std_msgs/Header", "MSG: builtin_interfaces/Time",
+                     "MSG: gait_support_msgs/ContactPoint", "MSG: gait_support_msgs/FootLoad"]
+    assert "float64[3] center_of_pressure" in blocks[4]
+    # Each dependency once, also where two types share them.
+    assert M.dependencies(T.SUPPORT_CONTRIBUTIONS) == ("std_msgs/Header", "builtin_interfaces/Time")
+    assert M.dependencies("gait_support_msgs/ContactPoint") == ()
+
+
+def test_field_types_parsing():
+    text = ("# c\nstd_msgs/Header header\nHeader h2 # old style\nFoo[] foos\nbar_msgs/Baz[<=3] b\n"
+            "string<=10 s\nuint8 X=1\nfloat64[3] v 0 # default\n")
+    assert M.field_types(text, "pkg") == ["std_msgs/Header", "std_msgs/Header", "pkg/Foo",
+                                          "bar_msgs/Baz"]
+    with pytest.raises(M.MessageDefinitionError):
+        M.field_types("float64\n", "pkg")
+
+
+def test_msg_text_falls_back_to_installed_share(monkeypatch, tmp_path):
+    d = tmp_path / "share" / "gait_support_msgs" / "msg"
+    d.mkdir(parents=True)
+    (d / "FootLoad.msg").write_text("string foot\n")
+    monkeypatch.setattr(M, "__file__", str(tmp_path / "x" / "gait_support" / "messages.py"))
+    monkeypatch.setattr(M.sys, "prefix", str(tmp_path))
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    M.msg_file.cache_clear()
+    M.msg_text.cache_clear()
+    try:
+        assert M.msg_text("gait_support_msgs/msg/FootLoad") == "string foot\n"
+        with pytest.raises(M.MessageDefinitionError, match="GaitState"):
+            M.msg_text("gait_support_msgs/GaitState")
+        # The two standard definitions are built in.
+        assert "uint32 nanosec" in M.msg_text("builtin_interfaces/msg/Time")
+    finally:
+        M.msg_file.cache_clear()
+        M.msg_text.cache_clear()
+
+
+def test_type_names():
+    assert M.normalize_type("a/B") == "a/msg/B" and M.normalize_type("a/msg/B") == "a/msg/B"
+    assert M.short_type("a/msg/B") == "a/B"
+    with pytest.raises(M.MessageDefinitionError):
+        M.normalize_type("nope")
+
+
+def test_state_fields_round_trip_via_dict():
+    st = samples.gait_state(3)
+    f = M.state_to_fields(st)
+    assert isinstance(f["q"], array.array) and f["q"].typecode == "d"
+    assert f["header"] == {"stamp": {"sec": st.stamp_ns // 10**9, "nanosec": st.stamp_ns % 10**9},
+                           "frame_id": "ground"}
+    back = M.state_from_msg(f)
+    assert_states_equal(st, back, skip=())
+
+
+def test_state_without_optional_parts():
+    st = GaitState(time=0.5, coordinate_names=("a", "b"), q=[1, 2], qd=[0, 0], qdd=[3, 4])
+    back = M.state_from_msg(M.state_to_fields(st, stamp_ns=123))
+    assert back.stamp_ns == 123
+    assert back.contact_names == () and back.foot_names == () and back.contact_feet == ()
+    assert back.contact_positions.shape == (0, 3) and np.isnan(back.body_weight)
+    assert_states_equal(st, back)
+
+
+def test_contact_feet_and_bodies_may_be_absent():
+    st = samples.gait_state(1)
+    st.contact_feet = ()
+    st.foot_bodies = ()
+    back = M.state_from_msg(M.state_to_fields(st))
+    assert back.contact_feet == () and back.foot_bodies == ()
+
+
+def test_layout_round_trip_and_id_check():
+    lay = samples.layout()
+    f = M.layout_to_fields(lay, stamp_ns=5)
+    assert f["layout_id"] == lay.layout_id
+    assert M.layout_from_msg(f) == lay
+    f["layout_id"] += 1
+    with pytest.raises(M.LayoutMismatch):
+        M.layout_from_msg(f)
+    assert M.layout_from_msg(f, check=False) == lay
+
+
+def test_contributions_round_trip():
+    lay = samples.layout()
+    res = samples.frame_result(7, lay)
+    f = M.contributions_to_fields(res)
+    fr = M.contributions_from_msg(f, lay)
+    for name in ("fz_right", "fz_left", "fz_total", "com_az", "fz_per_newton"):
+        np.testing.assert_array_equal(getattr(fr, name), getattr(res, name), err_msg=name)
+    np.testing.assert_array_equal([fr.total_fz_right, fr.total_fz_left, fr.total_fz_total],
+                                  res.total)
+    np.testing.assert_array_equal(
+        [fr.measured_fz_right, fr.measured_fz_left, fr.measured_fz_total], res.measured)
+    assert fr.closure_error == pytest.approx(res.closure_error)
+    assert fr.closure_error_bw == pytest.approx(res.closure_error_bw)
+    assert fr.enforced_points == res.enforced_points and fr.events == res.events
+    assert fr.status == 1 and fr.stamp_ns == res.stamp_ns and fr.layout_id == lay.layout_id
+    assert fr.by_group() == pytest.approx(res.by_group())
+    assert fr.by_group(side="r") == pytest.approx(res.by_group(side="r"))
+    # A frame that does not fit the layout is refused.
+    other = samples.layout(n_muscles=10)
+    with pytest.raises(M.LayoutMismatch):
+        M.contributions_from_msg(f, other)
+
+
+def test_rclpy_message_round_trip_and_cross_decoding():
+    """fill_ros_msg -> rclpy serialize -> mcap_ros2 decode (and back) keeps every value."""
+    from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from gait_support_msgs.msg import GaitState as GaitStateMsg
+    from gait_support_msgs.msg import SupportContributions, SupportLayout
+
+    st = samples.gait_state(11)
+    msg = M.fill_ros_msg(GaitStateMsg(), M.state_to_fields(st))
+    assert_states_equal(st, M.state_from_msg(msg), skip=())
+    data = serialize_message(msg)
+    dec = generate_dynamic(T.GAIT_STATE, M.schema_text(T.GAIT_STATE))[T.GAIT_STATE]
+    assert_states_equal(st, M.state_from_msg(dec(data)), skip=())
+    # mcap_ros2's bytes decoded by rclpy
+    enc = serialize_dynamic(T.GAIT_STATE, M.schema_text(T.GAIT_STATE))[T.GAIT_STATE]
+    back = deserialize_message(enc(M.state_to_fields(st)), GaitStateMsg)
+    assert_states_equal(st, M.state_from_msg(back), skip=())
+
+    lay = samples.layout()
+    lmsg = M.fill_ros_msg(SupportLayout(), M.layout_to_fields(lay))
+    assert M.layout_from_msg(deserialize_message(serialize_message(lmsg), SupportLayout)) == lay
+    res = samples.frame_result(2, lay)
+    cmsg = M.fill_ros_msg(SupportContributions(), M.contributions_to_fields(res))
+    fr = M.contributions_from_msg(deserialize_message(serialize_message(cmsg),
+                                                      SupportContributions), lay)
+    np.testing.assert_array_equal(fr.fz_per_newton, res.fz_per_newton)  # NaNs included
+
+
+def test_fill_ros_msg_accepts_numpy_and_rejects_unknown_fields():
+    from gait_support_msgs.msg import ContactPoint, SupportLayout
+
+    cp = M.fill_ros_msg(ContactPoint(), {"name": "x", "position": np.array([1.0, 2, 3]),
+                                         "force": [4.0, 5.0, 6.0]})
+    assert list(cp.force) == [4, 5, 6] and list(cp.position) == [1, 2, 3]
+    with pytest.raises(AttributeError, match="nope"):
+        M.fill_ros_msg(SupportLayout(), {"nope": 1})
+    assert M.ros_class(T.SUPPORT_LAYOUT) is SupportLayout
