@@ -193,6 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    # per-frame work is small matrices: BLAS threads only contend (set before numpy loads)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

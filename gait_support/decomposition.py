@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf as _dpotrf, dpotrs as _dpotrs, dpstrf as _dpstrf
 
 from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE, VELOCITY, Model)
 from .state import GaitState, StateError
@@ -136,28 +137,20 @@ def _point_jacobians(J: np.ndarray, pos: np.ndarray, support: np.ndarray) -> np.
 
 
 class _JointKinematics:
-    """Placements, velocities and accelerations of the joints a frame needs, gathered once."""
+    """Joint placements of a frame, gathered once; joint velocities and accelerations on demand
+    (only the joints of enforced contacts need them)."""
 
-    def __init__(self, njoints: int, joints):
-        self.joints = [int(j) for j in joints if j > 0]
+    def __init__(self, njoints: int):
+        self.njoints = njoints
         self.rot = np.zeros((njoints, 3, 3))
-        self.rot[0] = np.eye(3)
         self.trans = np.zeros((njoints, 3))
-        self.vlin = np.zeros((njoints, 3))
-        self.vang = np.zeros((njoints, 3))
-        self.alin = np.zeros((njoints, 3))
-        self.aang = np.zeros((njoints, 3))
+        self.data = None
 
     def update(self, data):
-        oMi, v, a = data.oMi, data.v, data.a
-        for j in self.joints:
-            M, vj, aj = oMi[j], v[j], a[j]
-            self.rot[j] = M.rotation
-            self.trans[j] = M.translation
-            self.vlin[j] = vj.linear
-            self.vang[j] = vj.angular
-            self.alin[j] = aj.linear
-            self.aang[j] = aj.angular
+        H = np.array([M.homogeneous for M in data.oMi])
+        self.rot = H[:, :3, :3]
+        self.trans = H[:, :3, 3]
+        self.data = data
         return self
 
     def world(self, joints, local):
@@ -166,11 +159,17 @@ class _JointKinematics:
     def classical_acc(self, joints, local):
         """World linear and angular classical accelerations of material points (data.v, data.a
         of the forward pass; with q̈ = Ṫq̇ these are the drift terms J̇q̇)."""
-        w = self.vang[joints]
-        vp = self.vlin[joints] + _cross(w, local)
-        ap = self.alin[joints] + _cross(self.aang[joints], local) + _cross(w, vp)
+        va = np.zeros((self.njoints, 12))
+        v, a = self.data.v, self.data.a
+        for j in set(joints.tolist()):
+            va[j, :6] = v[j].vector
+            va[j, 6:] = a[j].vector
+        g = va[joints]
+        w = g[:, 3:6]
+        vp = g[:, 0:3] + _cross(w, local)
+        ap = g[:, 6:9] + _cross(g[:, 9:12], local) + _cross(w, vp)
         R = self.rot[joints]
-        return np.einsum("nij,nj->ni", R, ap), np.einsum("nij,nj->ni", R, self.aang[joints])
+        return np.einsum("nij,nj->ni", R, ap), np.einsum("nij,nj->ni", R, g[:, 9:12])
 
 
 # --------------------------------------------------------------------------------------------
@@ -369,7 +368,8 @@ class _Constraints:
     drift: np.ndarray  # (nr,) J̇q̇: the rows' acceleration with q̈ = 0
     sum_r: np.ndarray  # (nr, 3): row forces → the right foot's resultant force
     sum_l: np.ndarray
-    point_rows: np.ndarray  # (nr, 3·nc): row forces → each constraint's linear force
+    point_rows: np.ndarray | None  # (nr, 3·nc): row forces → each constraint's linear force
+    # (None: the rows are the constraints' x, y, z forces in order)
     names: tuple
     measured_r: np.ndarray  # (3,) N on each foot (all its points, enforced or not)
     measured_l: np.ndarray
@@ -502,7 +502,7 @@ class Decomposer:
         self.events = GaitEvents()
         self._maps: dict = {}
         pm = model.pin_model
-        self._kin = _JointKinematics(pm.njoints, range(pm.njoints))
+        self._kin = _JointKinematics(pm.njoints)
         self._support = np.zeros((pm.njoints, pm.nv))
         for j in range(1, pm.njoints):
             self._support[j] = _support_row(model, j)
@@ -513,6 +513,7 @@ class Decomposer:
                 hb = model.contacts[idx[0]].body  # the hindfoot: the body of the foot's first point
                 feet.append((foot, idx, np.array([i for i in idx if model.contacts[i].body == hb])))
         self._feet = feet
+        self._foot_idx = {f: np.nonzero(self.contact_foot == f)[0] for f in ("r", "l")}
         nm, na = len(model.muscles), len(model.actuators)
         self.cols = _Columns(slice(0, nm), slice(nm, nm + na), nm + na, nm + na + 1, nm + na + 2,
                              nm + na + 3, nm + na + 4)
@@ -634,16 +635,15 @@ class Decomposer:
         r[:, c.velocity] += drift
         p_dd = Je @ qdd + drift  # actual accelerations of the enforced points
 
-        # Eq. 6 for all actions and Eq. 7 at once, through the eigendecomposition of A
-        Apinv = self._pinv(A)
-        lam = -Apinv @ r  # (3 ne, k): f_S^α
-        lam[:, c.inertial] = Apinv @ p_dd  # f_S^I, Eq. 7
+        # Eq. 6 for all actions and Eq. 7 at once, one factorization of A
+        r[:, c.inertial] = -p_dd
+        lam = -self._solve(A, r)  # (rows, k): f_S^α, and f_S^I = A⁺ p̈_S (Eq. 7)
         # per-contributor forces on each foot: the sum of its constraints' force rows
         force_r = lam.T @ con.sum_r  # (k, 3)
         force_l = lam.T @ con.sum_l
         force_r[c.contact] += con.unenforced_r
         force_l[c.contact] += con.unenforced_l
-        pf = (lam.T @ con.point_rows).reshape(self.k, -1, 3)  # linear rows per constraint
+        pf = (lam.T if con.point_rows is None else lam.T @ con.point_rows).reshape(self.k, -1, 3)
         fz_r, fz_l = force_r[:, 2].copy(), force_l[:, 2].copy()
         fz = fz_r + fz_l
         # unit-force columns → contributions
@@ -668,17 +668,27 @@ class Decomposer:
             status=status,
             stamp_ns=st.stamp_ns, mass=m.mass, g=m.g)
 
-    def _pinv(self, A: np.ndarray) -> np.ndarray:
-        """(A² + εI)⁻¹A with ε = δ·λ_max², or A⁺ (δ = 0), from A's eigendecomposition."""
+    def _solve(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """A⁺B (δ = 0) or (A² + εI)⁻¹AB with ε = δ·λ_max(A)² (Eq. 6), for all columns of B.
+
+        δ = 0: A = G Gᵀ by pivoted Cholesky (LAPACK dpstrf), G of full column rank r (pivots
+        below rcond·max diag(A) are the redundant rows), and A⁺ = G (GᵀG)⁻² Gᵀ.
+        """
         if A.size == 0:
-            return np.zeros_like(A)
-        s, V = np.linalg.eigh(0.5 * (A + A.T))
-        smax = max(abs(s).max(), 1e-300)
+            return np.zeros_like(B)
         if self.regularization > 0.0:
+            s, V = np.linalg.eigh(0.5 * (A + A.T))
+            smax = max(abs(s).max(), 1e-300)
             w = s / (s * s + self.regularization * smax * smax)
-        else:
-            w = np.where(np.abs(s) > self.rcond * smax, 1.0 / np.where(s == 0, 1, s), 0.0)
-        return (V * w) @ V.T
+            return (V * w) @ (V.T @ B)
+        c, piv, rank, info = _dpstrf(A, tol=self.rcond * A.diagonal().max(), lower=1)
+        if rank == 0:
+            return np.zeros_like(B)
+        G = np.tril(c)[:, :rank][np.argsort(piv)]
+        U, info = _dpotrf(G.T @ G, lower=0)
+        Z, info = _dpotrs(U, G.T @ B)
+        Z, info = _dpotrs(U, Z)
+        return G @ Z
 
     # ---- contact constraints --------------------------------------------------------------------
     def _constraints(self, st: GaitState, cmap, J, kin: _JointKinematics) -> _Constraints:
@@ -701,13 +711,8 @@ class Decomposer:
             f_all[cmap] = st.contact_forces
             loaded = f_all[:, 2] > thresh
             covered = np.zeros(len(m.contacts), dtype=bool)
-            if self.contact_model == "points":  # the seed's: all loaded points in one batch
-                li = np.nonzero(loaded)[0]
-                for i in li:
-                    b.roles[self.contact_foot[i]].add(self.contact_role[i])
-                b.points([self.contact_names_[i] for i in li], self.contact_foot[li], cj[li],
-                         cl[li], f_all[li])
-                covered[li] = True
+            if self.contact_model == "points":  # the seed's: every loaded point, 3 rows each
+                return self._point_constraints(f_all, loaded, J, kin)
             for foot, idx, hind in (() if self.contact_model == "points" else self._feet):
                 li = idx[loaded[idx]]
                 if not len(li):
@@ -753,6 +758,34 @@ class Decomposer:
             raise StateError("contact_points and foot_loads: both empty; a state needs its "
                              "foot-ground contact")
         return b.done()
+
+    def _point_constraints(self, f_all, loaded, J, kin) -> _Constraints:
+        """The seed's contact model, vectorized: each loaded point held at zero acceleration."""
+        li = np.nonzero(loaded)[0]
+        n = len(li)
+        joints, local = self.contacts.joint[li], self.contacts.local[li]
+        P = kin.world(joints, local)
+        Jl = _point_jacobians(J, P, self._support[joints]).reshape(3 * n, J.shape[1])
+        drift = kin.classical_acc(joints, local)[0].reshape(-1) if n else np.zeros(0)
+        feet = self.contact_foot[li]
+        eye = np.eye(3)
+        sum_r = (np.where(feet == "r", 1.0, 0.0)[:, None, None] * eye).reshape(3 * n, 3)
+        sum_l = (np.where(feet == "l", 1.0, 0.0)[:, None, None] * eye).reshape(3 * n, 3)
+        roles = {"r": set(), "l": set()}
+        for i in li:
+            roles[self.contact_foot[i]].add(self.contact_role[i])
+        un = np.nonzero(~loaded & np.any(f_all != 0.0, axis=1))[0]
+        un_tau, un_r, un_l = None, np.zeros(3), np.zeros(3)
+        if len(un):
+            Pu = kin.world(self.contacts.joint[un], self.contacts.local[un])
+            Ju = _point_jacobians(J, Pu, self._support[self.contacts.joint[un]])
+            un_tau = np.einsum("nik,ni->k", Ju, f_all[un])
+            fu = self.contact_foot[un]
+            un_r, un_l = f_all[un][fu == "r"].sum(axis=0), f_all[un][fu == "l"].sum(axis=0)
+        return _Constraints(Jl, drift, sum_r, sum_l, None,
+                            tuple(self.contact_names_[i] for i in li),
+                            f_all[self._foot_idx["r"]].sum(axis=0),
+                            f_all[self._foot_idx["l"]].sum(axis=0), un_tau, un_r, un_l, roles)
 
     def _foot_body(self, foot: str) -> str:
         for c in self.model.contacts:

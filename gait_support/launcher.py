@@ -64,6 +64,9 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
     env = dict(os.environ)
     env.update(rosenv.ros_environment(domain_id=domain_id,
                                       log_dir=str(out_dir / "ros_log")))
+    # small matrices: BLAS threads only contend (2 cores, three processes)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env.setdefault("OMP_NUM_THREADS", "1")
     stop = 0 if loop else n
     procs = {
         "logger": _cmd("logger", {"output": str(mcap), "rrd": str(rrd_path or ""),
