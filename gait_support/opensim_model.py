@@ -30,7 +30,8 @@ Standard-library XML (expat) only; no ``opensim`` import. What is read:
   (−z for the usual ``0 -9.80665 0``).
 - Muscles (any force with a ``GeometryPath`` and ``max_isometric_force``; Thelen2003Muscle etc.):
   ``PathPoint``, ``ConditionalPathPoint`` (coordinate, range), ``MovingPathPoint`` (x/y/z_location
-  functions of one coordinate). Wrapping (``PathWrap``) is not supported: the straight-line path
+  functions of one coordinate, evaluated — as OpenSim does — at the coordinate clamped to its
+  range). Wrapping (``PathWrap``) is not supported: the straight-line path
   through the points is used and the muscle is listed in ``OsimModel.wrapping``.
   Groups (seed §2.1) from :data:`MUSCLE_GROUPS`, sides from the ``_r`` / ``_l`` suffix.
 - Actuators: ``CoordinateActuator`` in the file, and a CMC actuator set given to :func:`load_osim`
@@ -267,7 +268,7 @@ class GCVSplineFunction:
         t = np.atleast_1d(xa)
         v = np.asarray(self._s(np.clip(t, self.x[0], self.x[-1]), nu), float) if nu <= 2 * self.m - 1 \
             else np.zeros_like(t)
-        for (x0, der), mask in ((self._ends[0], t < self.x[0]), (self._ends[1], t > self.x[-1])):
+        for (x0, der), mask in ((self._ends[0], t < self.x[0]), (self._ends[1], t >= self.x[-1])):
             if mask.any():
                 h = t[mask] - x0
                 tay = np.zeros_like(h)
@@ -383,8 +384,9 @@ class _Node:
 
 
 class _Doc:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, error_class=ModelError):
         self.path = path
+        self.error_class = error_class
         p = expat.ParserCreate()
         root_holder: list[_Node] = []
         stack: list[_Node] = []
@@ -409,18 +411,18 @@ class _Doc:
             with open(path, "rb") as fh:
                 p.ParseFile(fh)
         except expat.ExpatError as e:
-            raise ModelError(f"{path}:{e.lineno}:{e.offset + 1}: not well-formed XML: "
-                             f"{expat.ErrorString(e.code)}") from None
+            raise error_class(f"{path}:{e.lineno}:{e.offset + 1}: not well-formed XML: "
+                              f"{expat.ErrorString(e.code)}") from None
         except OSError as e:
-            raise ModelError(f"{path}: cannot read: {e.strerror}") from None
+            raise error_class(f"{path}: cannot read: {e.strerror}") from None
         if not root_holder:
-            raise ModelError(f"{path}: empty document")
+            raise error_class(f"{path}: empty document")
         self.root = root_holder[0]
 
     def error(self, node: _Node | None, msg: str) -> ModelError:
         if node is None:
-            return ModelError(f"{self.path}: {msg}")
-        return ModelError(f"{self.path}:{node.line}: {node.where()}: {msg}")
+            return self.error_class(f"{self.path}: {msg}")
+        return self.error_class(f"{self.path}:{node.line}: {node.where()}: {msg}")
 
     # ---- typed fields ---------------------------------------------------------------------
     def child(self, node: _Node, tag: str, required: bool = True) -> _Node | None:
@@ -821,7 +823,7 @@ class _Loader:
             if doc.flag(c, "prescribed") and c.find("prescribed_function") is not None \
                     and c.find("prescribed_function").children:
                 self.notes.append(f"coordinate {cn} is prescribed in the file: treated as free")
-        self.default_values = default_values
+        self.default_values, self.ranges = default_values, ranges
         if locked:
             self.notes.append(f"locked coordinates treated as free: {', '.join(locked)}")
         for jt in joints:
@@ -1021,6 +1023,8 @@ class _Loader:
                 loc = X.act(np.array([f(0.0) for f in fns]))
                 return PathPoint(body, tuple(loc))
             c = used.pop()
+            lo, hi = self.ranges.get(c, (-math.inf, math.inf))
+            fns = [f if _is_constant(f) else _Clamped(f, lo, hi) for f in fns]
             if not (np.allclose(X.rotation, np.eye(3)) and np.allclose(X.translation, 0)):
                 fns = [_FrameMapped(X, fns, i) for i in range(3)]
             x0 = self._default(c)
@@ -1090,6 +1094,25 @@ class _Loader:
             if abs(abs(ax @ d) - 1.0) < 1e-6:
                 return a.coordinate
         raise self.doc.error(node, f"no {kind} coordinate of {jt.name} along {d.tolist()}")
+
+
+class _Clamped:
+    """f(clamp(x, lo, hi)): OpenSim's MovingPathPoint evaluates its functions at the coordinate
+    clamped to the coordinate's range. The derivative here is that of the clamped function (0 out
+    of range); OpenSim's own getdPointdQ / computeMomentArm use f'(x) unclamped there, which is not
+    the derivative of its own path length."""
+
+    def __init__(self, f: Callable, lo: float, hi: float):
+        self.f, self.lo, self.hi = f, float(lo), float(hi)
+
+    def __call__(self, x, nu: int = 0):
+        xa = np.asarray(x, float)
+        xc = np.clip(xa, self.lo, self.hi)
+        if nu == 0:
+            return self.f(float(xc) if xa.ndim == 0 else xc, 0)
+        inside = (xa >= self.lo) & (xa <= self.hi)
+        v = np.where(inside, self.f(float(xc) if xa.ndim == 0 else xc, nu), 0.0)
+        return _out(xa, v)
 
 
 class _FrameMapped:
