@@ -81,18 +81,49 @@ def ros_environment(domain_id: int | None = None, log_dir: str | os.PathLike | N
     }
 
 
+def ros_library_dirs(prefix: str | os.PathLike | None = None) -> list[str]:
+    """The directories the wheels' bootstrap puts on LD_LIBRARY_PATH for this venv (``prefix``)."""
+    prefix = Path(sys.prefix if prefix is None else prefix)
+    site = prefix / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    dirs = [str(prefix / "lib")]
+    if site.is_dir():
+        dirs += sorted(str(p.resolve()) for p in site.glob("ros_*.libs") if p.is_dir())
+    return dirs
+
+
+def repair_library_path(env: dict) -> dict:
+    """Make ``env`` consistent for the ROS wheels' bootstrap (in place; returns it).
+
+    If it carries the bootstrap mark, its LD_LIBRARY_PATH must hold this venv's ROS library
+    directories: missing ones are put in front. (``import opensim`` replaces LD_LIBRARY_PATH in
+    os.environ with PATH, so a ROS child started after it would otherwise fail to load librcl*.so.)
+    """
+    if env.get(_BOOTSTRAP_MARK):
+        parts = [p for p in env.get("LD_LIBRARY_PATH", "").split(os.pathsep) if p]
+        missing = [d for d in ros_library_dirs() if d not in parts]
+        if missing:
+            env["LD_LIBRARY_PATH"] = os.pathsep.join(missing + parts)
+    return env
+
+
+def repair_environ() -> None:
+    """:func:`repair_library_path` on this process's ``os.environ`` (call after ``import opensim``)."""
+    env = dict(os.environ)
+    repair_library_path(env)
+    if env.get("LD_LIBRARY_PATH") != os.environ.get("LD_LIBRARY_PATH"):
+        os.environ["LD_LIBRARY_PATH"] = env["LD_LIBRARY_PATH"]
+
+
 def child_environment(domain_id: int | None = None, log_dir: str | os.PathLike | None = None,
                       base: dict | None = None, **extra: str) -> dict:
     """A whole environment for a child process: ``base`` (default ``os.environ``) + ROS variables.
 
-    Keeps ``LD_LIBRARY_PATH`` and the bootstrap mark together; if the mark is there without the
-    library path (an environment that was filtered), the mark is dropped so the child re-bootstraps.
+    Keeps LD_LIBRARY_PATH and the bootstrap mark consistent (see :func:`repair_library_path`).
     """
     env = dict(os.environ if base is None else base)
     env.update(ros_environment(domain_id, log_dir))
     env.update({k: str(v) for k, v in extra.items()})
-    if env.get(_BOOTSTRAP_MARK) and not env.get("LD_LIBRARY_PATH"):
-        env.pop(_BOOTSTRAP_MARK, None)
+    repair_library_path(env)
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
 

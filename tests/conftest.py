@@ -69,6 +69,17 @@ def ros_session_env(tmp_path_factory):
             os.environ[k] = v
 
 
+@pytest.fixture(autouse=True)
+def ros_library_path_guard():
+    """Keep os.environ usable for ROS children: ``import opensim`` (in any test) overwrites
+    LD_LIBRARY_PATH, and children inheriting that with the bootstrap mark cannot load librcl*.so."""
+    from gait_support.rosenv import repair_environ
+
+    repair_environ()
+    yield
+    repair_environ()
+
+
 @pytest.fixture
 def child_env(ros_session_env):
     """A whole environment for a child process (os.environ + the session's ROS variables)."""

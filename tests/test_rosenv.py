@@ -96,7 +96,7 @@ def test_shell_script_matches_python(tmp_path):
     for k, v in want.items():
         assert got.get(k) == v, k
     assert "_ROS_WHEELS_BOOTSTRAP_COMPLETE" not in got
-    assert got["PATH"].split(":")[0] == str(ROOT / ".venv" / "bin")
+    assert str(ROOT / ".venv" / "bin") in got["PATH"].split(":")
     # Executed with a command, it runs the command in that environment.
     out = subprocess.run([f"{ROOT}/scripts/ros_env.sh", "printenv", "RMW_IMPLEMENTATION"], env=env,
                          capture_output=True, text=True, check=True).stdout
@@ -104,13 +104,28 @@ def test_shell_script_matches_python(tmp_path):
 
 
 def test_child_environment_keeps_bootstrap_consistent():
+    libs = rosenv.ros_library_dirs()
+    assert any("ros_rcl_action.libs" in d for d in libs)
     base = {"PATH": "/usr/bin", "_ROS_WHEELS_BOOTSTRAP_COMPLETE": "1"}
-    env = rosenv.child_environment(domain_id=3, base=base)
-    assert "_ROS_WHEELS_BOOTSTRAP_COMPLETE" not in env  # mark without library path: dropped
-    base["LD_LIBRARY_PATH"] = "/x/lib"
     env = rosenv.child_environment(domain_id=3, base=base, EXTRA="1")
-    assert env["_ROS_WHEELS_BOOTSTRAP_COMPLETE"] == "1" and env["LD_LIBRARY_PATH"] == "/x/lib"
+    assert env["LD_LIBRARY_PATH"].split(os.pathsep) == libs  # mark without library path: repaired
     assert env["ROS_DOMAIN_ID"] == "3" and env["EXTRA"] == "1" and env["PATH"] == "/usr/bin"
+    base["LD_LIBRARY_PATH"] = os.pathsep.join(libs + ["/x/lib"])
+    env = rosenv.child_environment(domain_id=3, base=base)
+    assert env["LD_LIBRARY_PATH"] == base["LD_LIBRARY_PATH"]  # complete already: unchanged
+    base = {"PATH": "/usr/bin", "LD_LIBRARY_PATH": "/x/lib"}  # no mark: the child bootstraps
+    assert rosenv.child_environment(base=base)["LD_LIBRARY_PATH"] == "/x/lib"
+
+
+def test_child_after_opensim_import_still_loads_ros(child_env, monkeypatch):
+    """import opensim replaces LD_LIBRARY_PATH with PATH; children must still load librcl*.so."""
+    monkeypatch.setenv("LD_LIBRARY_PATH", os.environ["PATH"])  # what opensim/__init__ does
+    monkeypatch.setenv("_ROS_WHEELS_BOOTSTRAP_COMPLETE", "1")
+    env = rosenv.child_environment()
+    subprocess.run([sys.executable, "-c", "import rclpy, gait_support_msgs.msg"], env=env,
+                   check=True, timeout=60)
+    rosenv.repair_environ()
+    subprocess.run([sys.executable, "-c", "import rclpy"], check=True, timeout=60)
 
 
 def test_child_with_inherited_environment_imports_rclpy(child_env):
