@@ -48,6 +48,10 @@ class Progress:
 
 # ------------------------------------------------------------------------------------------------
 def cmd_decompose(a) -> int:
+    from . import multi
+    if multi.wants_batch(a):  # several inputs, a folder or a glob: gait_support.multi
+        return multi.cmd_decompose_many(a)
+    a.input = a.input[0]
     from . import bag
     from .batch import BatchStats, CsvWriter, decompose_stream
     from .decomposition import Decomposer
@@ -144,9 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("decompose", help="decompose a bag of gait states (MCAP replay analysis)")
-    d.add_argument("input", help="MCAP of gait_support_msgs/GaitState")
-    d.add_argument("--output", "-o", required=True, help="MCAP of SupportContributions to write")
-    d.add_argument("--csv", help="also write the tidy CSV (one row per frame and contributor)")
+    d.add_argument("input", nargs="+", help="MCAP of gait_support_msgs/GaitState; several "
+                   "files, a folder or a glob make a batch (run in parallel, see below)")
+    d.add_argument("--output", "-o", required=True, help="MCAP of SupportContributions to write "
+                   "(a batch: a folder for <stem>.support.mcap)")
+    d.add_argument("--csv", help="also write the tidy CSV (one row per frame and contributor; "
+                   "a batch: a folder for <stem>.csv)")
     d.add_argument("--model", default="default", help="'default' or an .osim file")
     d.add_argument("--threshold-bw", type=float, default=0.01,
                    help="enforce contact points whose vertical force exceeds this × BW (seed: 0.01)")
@@ -155,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--contact-model", default="points", choices=("points", "rolling", "weld"),
                    help="points: the seed's spring points; rolling: OpenSim IAA's rolling "
                    "contact at the COP; weld: hindfoot welded in foot-flat")
+    from .multi import add_batch_arguments
+    add_batch_arguments(d)
     d.set_defaults(func=cmd_decompose)
 
     for name, helptext in (("run", "replay a bag through the node suite (three processes)"),
