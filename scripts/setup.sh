@@ -57,12 +57,16 @@ fi
 VPY="$VENV/bin/python"
 
 # ---- 2. pinned packages -------------------------------------------------------------------------
-h_pip=$(hash_of "$ROOT/requirements.lock")
+h_pip=$(hash_of "$ROOT/requirements.lock" "$ROOT/scripts/lock_filter.py")
 if done_already pip "$h_pip"; then
     say "packages: up to date"
 else
     say "packages: pip install -r requirements.lock (a few minutes on a fresh venv)"
-    "$VPY" -m pip install --disable-pip-version-check -q -r "$ROOT/requirements.lock"
+    # The lock (pip freeze) also names the egg-info inside the ROS wheels (rclpy==..., std_msgs==...),
+    # which no index has: leave those to their ros-* wheels.
+    mkdir -p "$ROOT/build"
+    "$VPY" "$ROOT/scripts/lock_filter.py" "$ROOT/requirements.lock" >"$ROOT/build/requirements.pip.txt"
+    "$VPY" -m pip install --disable-pip-version-check -q -r "$ROOT/build/requirements.pip.txt"
     rm -f "$STAMPS/cmake-exports" "$STAMPS/msgs"  # reinstalled wheels bring their broken exports back
     mark_done pip "$h_pip"
 fi
@@ -108,7 +112,12 @@ if done_already project "$h_proj" && "$VPY" -c 'import gait_support' 2>/dev/null
     say "gait_support: up to date"
 else
     say "gait_support: pip install -e ."
-    (cd "$ROOT" && "$VPY" -m pip install --disable-pip-version-check -q --no-deps -e .)
+    mkdir -p "$ROOT/build"
+    if ! (cd "$ROOT" && "$VPY" -m pip install --disable-pip-version-check -q --no-deps -e .) \
+            >"$ROOT/build/pip-install-e.log" 2>&1; then
+        tail -n 30 "$ROOT/build/pip-install-e.log" >&2
+        die "pip install -e . failed; full log: $ROOT/build/pip-install-e.log"
+    fi
     mark_done project "$h_proj"
 fi
 
