@@ -153,6 +153,7 @@ def _mirror(spec: dict, kind: str, mf: str, mt: str) -> dict:
                 p["body"] = nm(p["body"])
                 arc = dict(p["arc"])
                 arc["centre"] = _mirror_point(arc["centre"])
+                arc["coordinate"] = nm(arc["coordinate"])
                 p["arc"] = arc
                 path.append(p)
             else:
