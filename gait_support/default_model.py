@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from .model import (Body, ContactPoint, CoordinateActuator, CoordinateMap, Dof, Ligament, Model,
-                    ModelError, Muscle, PathPoint, SkeletonBuilder, _composite)
+                    ModelError, Muscle, PathPoint, SkeletonBuilder)
 
 DATA_FILE = Path(__file__).with_name("data") / "default_model.json"
 
@@ -220,8 +220,10 @@ def _add_body(b: SkeletonBuilder, spec: dict, where: str):
         raise ModelError(f"{where}: body {name!r} defined twice")
     if spec["parent"] not in b.bodies:
         raise ModelError(f"{where}: body {name!r}: unknown parent {spec['parent']!r}")
-    for d in dofs:  # validates kinds and axes
-        _composite([d])
+    for d in dofs:
+        if d.kind not in ("revolute", "prismatic") or not np.linalg.norm(d.axis) > 0:
+            raise ModelError(f"{where}: body {name}: dof {d.coordinate}: kind must be revolute or "
+                             f"prismatic with a non-zero axis")
     comp = pin.JointModelComposite()
     for d, o in zip(dofs, offsets):
         ax = np.asarray(d.axis, float)

@@ -35,7 +35,7 @@ def moment_arms(model: Model, q) -> tuple[np.ndarray, np.ndarray]:
     paths, data = _paths(model)
     pm = model.pin_model
     cm = model.coordinate_map
-    qf, vf, _, T = cm.full(q, np.zeros(model.n))
+    qf, _, _, T = cm.full(q, np.zeros(model.n))
     pin.forwardKinematics(pm, data, qf)
     pin.computeJointJacobians(pm, data, qf)
     rot = np.zeros((pm.njoints, 3, 3))

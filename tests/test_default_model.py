@@ -139,8 +139,7 @@ def test_ankle_and_subtalar_axes_are_anatomical(model):
         jm = model.pin_model.joints[model.bodies[f"calcn_{s}"].joint_id]
         comp = jm.extract()
         ankle, sub = (np.asarray(j.extract().axis) for j in comp.joints)
-        lateral = -med * np.sign(ankle[1]) * ankle  # the axis as a vector pointing laterally
-        lateral = ankle if ankle @ np.array([0, -med, 0]) > 0 else -ankle
+        lateral = ankle if ankle @ np.array([0, -med, 0]) > 0 else -ankle  # pointing laterally
         assert abs(math.degrees(math.asin(-lateral[2]))) == pytest.approx(8, abs=4)
         assert lateral[2] < 0  # lateral end lower
         fwd = sub if sub[0] > 0 else -sub
@@ -403,7 +402,7 @@ def test_ligaments_limit_every_joint_and_stay_quiet_in_range(model):
     need = set(LUMBAR) | {f"{c}_{s}" for c in LEG for s in "rl"}
     assert set(by_coord) == need
     for c, x in by_coord.items():
-        assert x.lower < 0 <= x.upper or (x.lower < 0 and x.upper >= 0)
+        assert x.lower < 0 <= x.upper  # neutral (0) is inside the range
         assert 0.5 <= x.k_lower <= 10 and 0.5 <= x.k_upper <= 10  # a few N m at the limit
         assert 5 <= x.b_lower <= 30 and 5 <= x.b_upper <= 30
         # resists beyond the limits, near zero mid-range
@@ -423,7 +422,7 @@ def test_mtp_ligament_carries_the_toe_load_after_metatarsal_off(model, standing)
     for s in "rl":
         lig = next(x for x in model.ligaments if x.coordinate == f"mtp_angle_{s}")
         toe = next(c for c in model.contacts if c.foot == s and c.role == "toe")
-        lever = math.hypot(*toe.location[:1])  # forward distance of the toe point from the mtp centre
+        lever = abs(toe.location[0])  # forward distance of the toe point from the mtp centre
         need = 0.15 * model.body_weight * lever
         assert -_lig_torque(lig, math.radians(30)) >= need
         assert abs(_lig_torque(lig, 0.0)) < 0.5  # but free at neutral
