@@ -566,3 +566,33 @@ def test_quiet_standing_neutral_pose_gravity_as_constrained_dynamics(model, stan
     assert 0.5 * BW < res.fz_total[grav] < BW
     # everything together is the measured body weight
     assert res.fz_total.sum() == pytest.approx(BW, rel=1e-9)
+
+
+def test_mtp_ligament_supports_the_body_when_only_the_toe_is_down(model, standing):
+    """From metatarsal-off to toe-off only the toe point of the foot is loaded; the seed finds the
+    mtp ligaments generating all of that foot's support. Through the engine: with the right toe
+    (0.2 BW) and the left foot down, the ligaments' vertical force on the right foot is small with
+    the mtp neutral and grows to a sizeable share of the body weight as the mtp extends, while
+    gravity gives that foot next to nothing (the leg pivots about the toe)."""
+    BW = model.body_weight
+    names = ["toe_r"] + [c.name for c in model.contacts if c.foot == "l"]
+    pts = [next(c for c in model.contacts if c.name == n) for n in names]
+    F = np.zeros((len(names), 3))
+    F[0, 2] = 0.2 * BW
+    F[1:, 2] = 0.8 * BW / (len(names) - 1)
+    dec = Decomposer(model)
+    lig, grav = dec.layout.index("ligaments"), dec.layout.index("gravity")
+    support = {}
+    for mtp in (0, 20, 30):
+        q = pose(model, standing, mtp_angle_r=mtp, ankle_angle_r=-10)
+        pos = world_points(model, q, [(c.body, c.location) for c in pts])
+        st = GaitState(time=0.0, coordinate_names=model.coordinates, q=q, qd=np.zeros(model.n),
+                       qdd=np.zeros(model.n), contact_names=tuple(names), contact_positions=pos,
+                       contact_forces=F)
+        res = dec.decompose(st)
+        assert res.enforced_points[0] == "toe_r"
+        support[mtp] = res.fz_right[lig]
+        assert abs(res.fz_right[grav]) < 0.02 * BW
+    assert abs(support[0]) < 0.02 * BW
+    assert support[0] < support[20] < support[30]
+    assert support[30] > 0.15 * BW
