@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotrf as _dpotrf, dpotrs as _dpotrs, dpstrf as _dpstrf
 
 from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE, VELOCITY, Model)
@@ -210,10 +209,10 @@ class MusclePaths:
     def __init__(self, model: Model):
         self.model = model
         pts, seg_a, seg_b, seg_m = [], [], [], []
-        self.simple = []  # muscles with fixed points only: vectorized
-        self.complex = []  # muscles with conditional or moving points: per-frame Python
+        self.simple = []  # muscles with fixed and moving points: vectorized
+        self.complex = []  # muscles with conditional points (the path changes): per-frame Python
         for i, m in enumerate(model.muscles):
-            if any(p.is_conditional or p.is_moving for p in m.points):
+            if any(p.is_conditional for p in m.points):
                 self.complex.append(i)
                 continue
             self.simple.append(i)
@@ -223,7 +222,15 @@ class MusclePaths:
                 seg_a.append(base + k)
                 seg_b.append(base + k + 1)
                 seg_m.append(i)
-        self.points = _PointSet(model, [p.body for p in pts], [p.location for p in pts])
+        self.points = _PointSet(model, [p.body for p in pts],
+                                [(0.0, 0.0, 0.0) if p.is_moving else p.location for p in pts])
+        # moving points: (index, model coordinate, its full column, functions, body placement)
+        cmap = model.coordinate_map
+        self.moving = [(k, model.coordinate_index[p.coordinate],
+                        int(np.nonzero(_model_to_full_column(
+                            cmap, model.coordinate_index[p.coordinate]))[0][0]),
+                        p.functions, model.bodies[p.body].placement)
+                       for k, p in enumerate(pts) if p.is_moving]
         self.seg_a, self.seg_b = np.array(seg_a, int), np.array(seg_b, int)
         nm = len(model.muscles)
         self.incidence = np.zeros((nm, len(seg_a)))
@@ -241,8 +248,20 @@ class MusclePaths:
         lengths = np.zeros(nm)
         dldq = np.zeros((nm, nv))
         if self.simple:
-            pos = self.points.positions(data, rot, trans)
-            Jp = self.points.jacobians(J, pos)
+            ps = self.points
+            local = ps.local
+            if self.moving:
+                local = local.copy()
+                extra = []
+                for k, ic, col, fs, pl in self.moving:
+                    x = q[ic]
+                    local[k] = pl.act(np.array([f(x, 0) for f in fs], dtype=float))
+                    extra.append(pl.rotation @ np.array([f(x, 1) for f in fs], dtype=float))
+            pos = np.einsum("nij,nj->ni", rot[ps.joint], local) + trans[ps.joint]
+            Jp = ps.jacobians(J, pos)
+            for (k, ic, col, fs, pl), e in zip(self.moving, extra if self.moving else ()):
+                # the point's own motion along its coordinate: ∂p/∂q_c = R_joint · R_body · ∂loc/∂q_c
+                Jp[k, :, col] += rot[ps.joint[k]] @ e
             d = pos[self.seg_b] - pos[self.seg_a]
             L = np.linalg.norm(d, axis=1)
             u = d / L[:, None]
@@ -628,8 +647,10 @@ class Decomposer:
         # inertial column is handled apart (Eq. 7)
 
         # one factorization: I⁻¹ [Jᵀ | τ]
-        cf = cho_factor(M, lower=False, check_finite=False)
-        X = cho_solve(cf, np.hstack([Je.T, tau]), check_finite=False)
+        U, info = _dpotrf(M, lower=0)
+        if info != 0:
+            raise StateError("q: the mass matrix is not positive definite at this pose")
+        X, info = _dpotrs(U, np.hstack([Je.T, tau]))
         A = Je @ X[:, :ne]  # Delassus matrix J I⁻¹ Jᵀ (kg⁻¹)
         r = Je @ X[:, ne:]  # accelerations of the enforced points due to each action (Eq. 4)
         r[:, c.velocity] += drift
