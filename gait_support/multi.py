@@ -403,7 +403,7 @@ def _states(reader, trial: Trial):
 def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str | None,
                     progress: Callable[[int], None]) -> dict:
     """Decompose one input into ``mcap_path`` (and ``csv_path``) exactly as the single-input
-    command does; return the summary row's values."""
+    command does (cli.cmd_decompose's loop); return the summary row's values."""
     from . import bag, summary
     from .batch import BatchStats, CsvWriter, decompose_stream
     from .decomposition import Decomposer
@@ -415,39 +415,47 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
                      regularization=params.regularization, contact_model=params.contact_model)
     stats = BatchStats()
     frames = []
-    with bag.BagReader(trial.path) as reader:
-        out = bag.BagWriter(mcap_path)
-        csvw = CsvWriter(csv_path) if csv_path else None
-        try:
-            out.add_topic(LAYOUT_TOPIC)
-            out.add_topic(SUPPORT_TOPIC)
-            layout_written = None
-            for r in decompose_stream(_states(reader, trial), dec, stats):
-                t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
-                if layout_written != r.layout.layout_id:
-                    out.write(LAYOUT_TOPIC, layout_to_fields(r.layout, t_ns), t_ns, t_ns)
-                    layout_written = r.layout.layout_id
-                out.write(SUPPORT_TOPIC, contributions_to_fields(r, t_ns), t_ns, t_ns)
+    quiet = _Quiet(trial.path)  # the reader's warning about a cut input: the row says it
+    logging.getLogger("gait_support.bag").addFilter(quiet)
+    try:
+        with bag.BagReader(trial.path) as reader:
+            out = bag.BagWriter(mcap_path)
+            csvw = CsvWriter(csv_path) if csv_path else None
+            try:
+                out.add_topic(LAYOUT_TOPIC)
+                out.add_topic(SUPPORT_TOPIC)
+                layout_written = None
+                for r in decompose_stream(_states(reader, trial), dec, stats):
+                    t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
+                    if layout_written != r.layout.layout_id:
+                        out.write(LAYOUT_TOPIC, layout_to_fields(r.layout, t_ns), t_ns, t_ns)
+                        layout_written = r.layout.layout_id
+                    out.write(SUPPORT_TOPIC, contributions_to_fields(r, t_ns), t_ns, t_ns)
+                    if csvw:
+                        csvw.write(r)
+                    frames.append((r.layout, _Light(r)))
+                    progress(1)
+            finally:
+                out.close()
                 if csvw:
-                    csvw.write(r)
-                frames.append((r.layout, _Light(r)))
-                progress(1)
-        finally:
-            out.close()
-            if csvw:
-                csvw.close()
-        report = reader.report
-        topics = sorted({c.topic for c in reader.channels.values()})
+                    csvw.close()
+            report = reader.report
+            topics = sorted({c.topic for c in reader.channels.values()})
+    finally:
+        logging.getLogger("gait_support.bag").removeFilter(quiet)
     progress(0, final=True)
-    read_problem = "" if report.complete and not report.problems else " ".join(str(report).split())
+    cut = ""
+    if not report.complete or report.problems:
+        cut = " ".join(str(report).split()).removeprefix(f"{report.path}: ")
     if not stats.frames:
         if stats.rejected:
             f = stats.rejected[0]
             raise TrialError(f"{trial.input}: all {len(stats.rejected)} states rejected; first "
                              f"(t={f.time:.4f} s): {f.reason}")
-        why = f"no {STATE} messages (topics: {', '.join(topics) or 'none'})"
-        raise TrialError(f"{trial.input}: {why}" + (f"; {read_problem}" if read_problem else ""))
-    row = {"status": "partial" if read_problem else "done", "error": read_problem,
+        raise TrialError(f"{trial.input}: no {STATE} messages (topics: "
+                         f"{', '.join(topics) or 'none'})" + (f"; {cut}" if cut else ""))
+    row = {"status": "partial" if cut else "done",
+           "error": f"{trial.input}: input cut short or corrupt: {cut}" if cut else "",
            "frames": stats.frames, "rejected": len(stats.rejected),
            "max_closure_N": stats.max_closure_n, "max_closure_BW": stats.max_closure_bw}
     if stats.rejected:
@@ -457,6 +465,17 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
         row["_rejected"] = [asdict(x) for x in stats.rejected[:1000]]
     row.update(peak_columns(summary.collect(frames)))
     return row
+
+
+class _Quiet(logging.Filter):
+    """Drops log records about one input."""
+
+    def __init__(self, path: str):
+        super().__init__()
+        self.path = str(path)
+
+    def filter(self, record) -> bool:
+        return self.path not in record.getMessage()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -659,7 +678,7 @@ def _cores() -> int:
 
 
 @contextmanager
-def _cluster(client=None, scheduler: str | None = None, workers: int | None = None,
+def cluster_client(client=None, scheduler: str | None = None, workers: int | None = None,
              n_trials: int = 1):
     """A dask.distributed Client: the one given, one connected to ``scheduler``, or one on a new
     LocalCluster (processes, one thread each, on 127.0.0.1, no dashboard)."""
@@ -686,8 +705,17 @@ def _cluster(client=None, scheduler: str | None = None, workers: int | None = No
     if workers is not None and workers < 1:
         raise BatchError(f"--workers {workers}: must be at least 1")
     n = max(1, min(workers or _cores(), n_trials))
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, worker_dashboard_address=None)
+    # Dashboard off; the scheduler's own HTTP server (health, metrics) on a free loopback port
+    # rather than the well-known 8787 of someone else's dashboard.
+    # Worker saturation 1: a worker holds only the trial it runs, so a worker that dies takes no
+    # queued trial down with it, and a free worker always gets the next trial.
+    import dask
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               worker_dashboard_address=None,
+                               scheduler_kwargs={"dashboard": False,
+                                                 "dashboard_address": "127.0.0.1:0"})
     try:
         c = Client(cluster)
         try:
@@ -774,7 +802,7 @@ def run_batch(inputs, output, params: Params | None = None, *, csv_dir=None, sum
     n_workers = 0
     try:
         if todo:
-            with _cluster(client, scheduler, workers, len(todo)) as cl:
+            with cluster_client(client, scheduler, workers, len(todo)) as cl:
                 n_workers = _n_workers(cl)
                 _run_on(cl, trials, todo, params, trial_fn, rows, prog)
     finally:
@@ -809,17 +837,20 @@ def _run_on(client, trials, todo, params, trial_fn, rows, prog) -> None:
         subscribed = True
     except Exception:  # noqa: BLE001  progress per trial only
         subscribed = False
+    def size(i):
+        try:
+            return os.path.getsize(trials[i].path)
+        except OSError:
+            return 0
+
+    # The largest trials first: the batch ends sooner when the long ones start early.
+    order = sorted(todo, key=size, reverse=True)
     futs = {}
     try:
-        for i in todo:
+        for i in order:
             t = trials[i]
-            try:
-                size = os.path.getsize(t.path)
-            except OSError:
-                size = 0
-            # The largest trials first: the batch ends sooner when the long ones start early.
             f = client.submit(run_trial, t, params, trial_fn, key=f"gait-trial-{i}-{t.stem}-"
-                              f"{os.urandom(4).hex()}", pure=False, priority=size, retries=0)
+                              f"{os.urandom(4).hex()}", pure=False, priority=size(i), retries=0)
             futs[f] = i
         for f in as_completed(list(futs)):
             i = futs[f]
