@@ -45,7 +45,8 @@ def _param(name, value) -> list[str]:
 def _cmd(module: str, params: dict) -> list[str]:
     args = [sys.executable, "-m", f"gait_support.nodes.{module}", "--ros-args"]
     for k, v in params.items():
-        args += _param(k, v)
+        if v != "":  # rcl rejects "-p name:=" (empty): leave the node's default
+            args += _param(k, v)
     return args
 
 

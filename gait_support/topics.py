@@ -24,9 +24,11 @@ TYPES = {
 }
 
 # QoS per topic, in rosbag2's words (history, depth, reliability, durability). Streams are reliable
-# with a deep queue so a 1 kHz stream survives short stalls; the layout is latched (transient local,
-# depth 1) so a late subscriber or recorder still gets it.
-_STREAM = {"history": "keep_last", "depth": 100, "reliability": "reliable", "durability": "volatile"}
+# with a deep queue (1 s at 1 kHz) so a subscriber that stalls or starts slowly (a model to load, a
+# file to open) loses nothing; the layout is latched (transient local, depth 1) so a late
+# subscriber or recorder still gets it.
+_STREAM = {"history": "keep_last", "depth": 1000, "reliability": "reliable",
+           "durability": "volatile"}
 QOS = {
     STATE: dict(_STREAM),
     SUPPORT: dict(_STREAM),

@@ -6,7 +6,9 @@ Subscribes (raw CDR) to each topic in ``topics`` (default: state, layout, suppor
 Parameters (config/logger.yaml): output (MCAP path), topics, rrd (path, "" for none),
 rerun_connect (a viewer's gRPC URL such as rerun+http://127.0.0.1:9876/proxy, "" for none),
 chunk_size (bytes: at most this much is lost on kill -9), stop_after (exit once this many support
-messages are recorded; 0: run until a signal).
+messages are recorded; 0: run until a signal), model ('default' or an .osim: the skeleton of the
+Rerun 3D view), rerun_state_rate (Hz of wall time at most for the 3D view: only those states are
+decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun plots; 0: every frame).
 
 On SIGINT/SIGTERM the MCAP gets its summary and index and the .rrd is flushed.
 """
@@ -27,7 +29,7 @@ def _node_class():
     from rclpy.serialization import deserialize_message
 
     from .. import bag
-    from ..messages import contributions_from_msg, layout_from_msg, ros_class
+    from ..messages import contributions_from_msg, layout_from_msg, ros_class, state_from_msg
 
     class LoggerNode(Node):
         def __init__(self):
@@ -39,10 +41,29 @@ def _node_class():
             self.connect = p("rerun_connect", "").value
             chunk = int(p("chunk_size", bag.DEFAULT_CHUNK_SIZE).value)
             self.stop_after = int(p("stop_after", 0).value)
+            self.model_spec = str(p("model", "default").value)
+            self.state_rate = float(p("rerun_state_rate", 50.0).value)
+            plot_rate = float(p("rerun_plot_rate", 0.0).value)
             os.makedirs(os.path.dirname(os.path.abspath(self.output)), exist_ok=True)
             self.writer = bag.BagWriter(self.output, chunk_size=chunk)
             self.counts = {t: 0 for t in self.topics}
-            self.subs = []
+            self.rerun = None
+            if self.rrd or self.connect:
+                from ..rerun_view import TIME, RerunSupport, blueprint, open_recording
+                # a viewer wants small batches (latency); a file alone bigger ones (compact)
+                live = bool(self.connect)
+                rec = open_recording("gait_support", rrd=self.rrd or None,
+                                     connect=self.connect or None,
+                                     default_blueprint=blueprint(live=live, timeline=TIME))
+                self.rerun = RerunSupport(rec, batch=50 if live else 500,
+                                          max_latency_s=0.1 if live else 1.0,
+                                          state_rate=self.state_rate or 0.0,
+                                          plot_rate=plot_rate or None)
+                self._rec = rec
+            self._state_cls = ros_class(T.GAIT_STATE)
+            self._last_state_wall = 0.0
+            self._model_failed = False
+            self.subs = []  # last: everything they need is ready when messages come
             for topic in self.topics:
                 msgtype = T.TYPES.get(topic)
                 if msgtype is None:
@@ -51,16 +72,11 @@ def _node_class():
                 self.writer.add_topic(topic, msgtype, qos)
                 self.subs.append(self.create_subscription(
                     ros_class(msgtype), topic, self._callback(topic), qos_profile(topic), raw=True))
-            self.rerun = None
-            if self.rrd or self.connect:
-                from ..rerun_view import RerunSupport, open_recording
-                rec = open_recording("gait_support", rrd=self.rrd or None,
-                                     connect=self.connect or None)
-                self.rerun = RerunSupport(rec)
-                self._rec = rec
             self._support_cls = ros_class(T.SUPPORT_CONTRIBUTIONS)
             self._layout_cls = ros_class(T.SUPPORT_LAYOUT)
             self.layouts = {}
+            # stop_after counts the per-state streams: each must have every message
+            self._streams = [t for t in (T.STATE, T.SUPPORT) if t in self.topics]
             self.get_logger().info(f"recording {', '.join(self.topics)} to {self.output}"
                                    + (f", Rerun to {self.rrd or ''} {self.connect or ''}"
                                       if self.rerun else ""))
@@ -76,15 +92,37 @@ def _node_class():
                         pass
                 self.writer.write(topic, bytes(data), now, pub)
                 self.counts[topic] += 1
-                if self.rerun is not None and topic in (T.LAYOUT, T.SUPPORT):
+                if self.rerun is not None and topic in (T.LAYOUT, T.SUPPORT, T.STATE):
                     self._to_rerun(topic, data)
-                if self.stop_after and topic == T.SUPPORT and \
-                        self.counts[topic] >= self.stop_after:
+                if self.stop_after and topic in self._streams and all(
+                        self.counts[t] >= self.stop_after for t in self._streams):
                     self.finished = True
             return cb
 
+        def _state_to_rerun(self, data):
+            """Decimated by wall time before decoding: only these states cost anything."""
+            if self.state_rate <= 0 or self._model_failed:
+                return
+            now = time.monotonic()
+            if now - self._last_state_wall < 1.0 / self.state_rate:
+                return
+            self._last_state_wall = now
+            if self.rerun.model is None:
+                try:
+                    from ..model import load_model
+                    self.rerun.model = load_model(self.model_spec)
+                except Exception as e:  # noqa: BLE001 - no 3D view, the rest goes on
+                    self._model_failed = True
+                    self.get_logger().warning(f"rerun: no 3D view: model {self.model_spec}: {e}")
+                    return
+            st = state_from_msg(deserialize_message(bytes(data), self._state_cls))
+            self.rerun.add_state(st)
+
         def _to_rerun(self, topic, data):
             try:
+                if topic == T.STATE:
+                    self._state_to_rerun(data)
+                    return
                 if topic == T.LAYOUT:
                     lay = layout_from_msg(deserialize_message(bytes(data), self._layout_cls))
                     self.layouts[lay.layout_id] = lay
