@@ -134,6 +134,33 @@ def cmd_report(a) -> int:
     return 0
 
 
+def cmd_view(a) -> int:
+    """A Rerun recording (.rrd) of a support MCAP: the seed's figures, events and the 3D view."""
+    from . import bag
+    from .rerun_view import TIME, CYCLE, record
+    frames = list(bag.read_support(a.input))
+    if not frames:
+        raise UserError(f"{a.input}: no /gait_support/support frames with their layout")
+    states = []
+    if a.state_rate > 0:
+        last = -float("inf")
+        for st in bag.read_states(a.states or a.input):
+            if st.time >= last + 1.0 / a.state_rate - 1e-9:
+                states.append(st)
+                last = st.time
+        if not states and a.states:
+            raise UserError(f"{a.states}: no /gait_support/state messages")
+    model = _model(a.model) if states else None
+    out = Path(a.output) if a.output else Path(a.input).with_suffix(".rrd")
+    info = record(out, frames, states, model=model, foot=a.foot, state_rate=a.state_rate,
+                  timeline=TIME if a.timeline == "time" else CYCLE)
+    print(f"{out}: {info['frames']} frames, {info['states']} states in 3D, "
+          f"{info['heel_strikes']} heel-strikes, {out.stat().st_size / 1e6:.1f} MB "
+          f"({info['seconds']:.1f} s)" + ("" if states else "; no states: plots only (--states BAG)"))
+    print(f"open it: .venv/bin/rerun {out}")
+    return 0
+
+
 def cmd_simulate(a) -> int:
     from .simulate import main_simulate
     main_simulate(a.output, duration=a.duration, rate=a.rate, speed=a.speed)
@@ -191,6 +218,21 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--output", "-o", default="report.png", help=".png or .pdf")
     rp.add_argument("--foot", default="r", choices=("r", "l"))
     rp.set_defaults(func=cmd_report)
+
+    v = sub.add_parser("view", help="write a Rerun recording (.rrd) of a support MCAP")
+    v.add_argument("input", help="MCAP with /gait_support/support and /gait_support/layout "
+                   "(the logger's MCAP also has the states)")
+    v.add_argument("--output", "-o", default=None, help=".rrd to write (default: input.rrd)")
+    v.add_argument("--states", default=None,
+                   help="MCAP of GaitState for the 3D view when the input has none "
+                   "(e.g. the input of `gait-support decompose`)")
+    v.add_argument("--model", default="default", help="'default' or an .osim file (skeleton)")
+    v.add_argument("--foot", default="r", choices=("r", "l"), help="reference foot (gait cycle)")
+    v.add_argument("--state-rate", type=float, default=50.0,
+                   help="Hz of trial time of the 3D view (0: no 3D)")
+    v.add_argument("--timeline", default="cycle", choices=("cycle", "time"),
+                   help="timeline the recording opens on")
+    v.set_defaults(func=cmd_view)
 
     s = sub.add_parser("simulate", help="simulate normal walking on the default model")
     s.add_argument("--output", "-o", required=True, help="MCAP of GaitState to write")
