@@ -43,7 +43,12 @@ def _param(name, value) -> list[str]:
 
 
 def _cmd(module: str, params: dict) -> list[str]:
+    """The node's command: its YAML file from config/ first, then the overrides."""
     args = [sys.executable, "-m", f"gait_support.nodes.{module}", "--ros-args"]
+    try:
+        args += ["--params-file", str(rosenv.find_config(f"{module}.yaml"))]
+    except (FileNotFoundError, LookupError, OSError):
+        pass
     for k, v in params.items():
         if v != "":  # rcl rejects "-p name:=" (empty): leave the node's default
             args += _param(k, v)

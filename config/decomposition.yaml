@@ -1,0 +1,10 @@
+# gait_support decomposition node (gait-support-decomposition).
+/**:
+  ros__parameters:
+    model: "default"         # "default" (embedded 23-DOF, 54-muscle model) or an .osim path
+    contact_model: "points"  # points (seed: spring points > threshold held still) | rolling
+                             # (OpenSim IAA: rolling contact at the COP) | weld (hindfoot in foot-flat)
+    threshold_bw: 0.01       # enforce contact points whose vertical force exceeds this × body weight
+    regularization: 0.0      # δ of Eq. 6's ε = δ·λmax(A)²; 0 = the exact ε → 0⁺ limit
+    publish_groups: true     # std_msgs/Float64 per muscle group on /gait_support/groups/*
+    stop_after: 0            # exit after this many frames (0: never)

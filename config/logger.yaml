@@ -1,0 +1,10 @@
+# gait_support logger node (gait-support-logger).
+/**:
+  ros__parameters:
+    output: "out/support.mcap"   # MCAP file to write (ros2 profile, zstd chunks)
+    topics: ["/gait_support/state", "/gait_support/layout", "/gait_support/support",
+             "/gait_support/status"]
+    rrd: ""                      # Rerun .rrd file to write ("" for none)
+    rerun_connect: ""            # a Rerun viewer's gRPC URL, e.g. rerun+http://127.0.0.1:9876/proxy
+    chunk_size: 524288           # bytes; at most one chunk (and 1 s, see bag.py) lost on kill -9
+    stop_after: 0                # exit once this many state and support messages are recorded
