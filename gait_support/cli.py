@@ -18,9 +18,9 @@ from .errors import InputError as UserError
 DEFAULT_BAG = Path(__file__).resolve().parent.parent / "bags" / "normal_walk.mcap"
 
 
-def _model(spec: str):
+def _model(spec: str, actuators=None):
     from .model import load_model
-    return load_model(spec)
+    return load_model(spec, actuators)
 
 
 class Progress:
@@ -58,7 +58,7 @@ def cmd_decompose(a) -> int:
     from .messages import contributions_to_fields, layout_to_fields
     from .topics import LAYOUT as LAYOUT_TOPIC, SUPPORT as SUPPORT_TOPIC
 
-    model = _model(a.model)
+    model = _model(a.model, a.actuators)
     dec = Decomposer(model, threshold_bw=a.threshold_bw, regularization=a.regularization,
                      contact_model=a.contact_model)
     stats = BatchStats()
@@ -182,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--csv", help="also write the tidy CSV (one row per frame and contributor; "
                    "a batch: a folder for <stem>.csv)")
     d.add_argument("--model", default="default", help="'default' or an .osim file")
+    d.add_argument("--actuators", help="with an .osim model: its CMC actuators (a *_CMC_Actuators"
+                   ".xml or Actuation_force.sto) for the residuals and reserves of the states")
     d.add_argument("--threshold-bw", type=float, default=0.01,
                    help="enforce contact points whose vertical force exceeds this × BW (seed: 0.01)")
     d.add_argument("--regularization", type=float, default=0.0,
@@ -212,6 +214,20 @@ def build_parser() -> argparse.ArgumentParser:
         r.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: env or 0)")
         r.add_argument("--quiet", action="store_true", help="hide the nodes' logs")
         r.set_defaults(func=cmd_run if name == "run" else cmd_demo)
+
+    im = sub.add_parser("import-opensim", help="an OpenSim model and trial to a bag of gait states")
+    im.add_argument("model", help=".osim model")
+    im.add_argument("--kinematics", required=True, help="coordinates: IK .mot or Kinematics_q.sto")
+    im.add_argument("--speeds", help="Kinematics_u.sto (else q̇ by smoothing-spline derivative)")
+    im.add_argument("--accelerations", help="Kinematics_dudt.sto")
+    im.add_argument("--forces", help="CMC Actuation_force.sto (muscles, residuals, reserves)")
+    im.add_argument("--grf", help="ExternalLoads .xml naming its GRF .mot")
+    im.add_argument("--start", type=float, help="s")
+    im.add_argument("--end", type=float, help="s")
+    im.add_argument("--rate", type=float, help="resample to this rate (Hz)")
+    im.add_argument("--output", "-o", required=True, help="MCAP of GaitState to write")
+    im.set_defaults(func=lambda a: __import__("gait_support.opensim_import",
+                                              fromlist=["main_import"]).main_import(a))
 
     rp = sub.add_parser("report", help="draw the seed's figures from a support MCAP")
     rp.add_argument("input", help="MCAP with /gait_support/support and /gait_support/layout")

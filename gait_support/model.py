@@ -334,12 +334,13 @@ class Model:
         return np.zeros(self.n)
 
 
-def load_model(spec: str = "default") -> Model:
-    """The embedded default model (``"default"``) or an OpenSim model file (``*.osim``)."""
+def load_model(spec: str = "default", actuators=None) -> Model:
+    """The embedded default model (``"default"``) or an OpenSim model file (``*.osim``), with the
+    residual and reserve actuators of a CMC actuator set or ``Actuation_force.sto`` (``actuators``)."""
     if spec in ("default", "", None):
         from .default_model import build_default_model
         return build_default_model()
     if str(spec).endswith(".osim"):
         from .opensim_model import load_osim
-        return load_osim(spec)
+        return load_osim(spec, actuators=actuators or None)
     raise ModelError(f"{spec}: unknown model (use 'default' or an .osim file)")

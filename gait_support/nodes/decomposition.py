@@ -47,12 +47,13 @@ def _node_class():
             super().__init__("gait_support_decomposition")
             p = self.declare_parameter
             self.model_spec = p("model", "default").value
+            self.actuators = p("actuators", "").value  # .osim models: CMC actuator set or .sto
             self.contact_model = p("contact_model", "points").value
             self.threshold_bw = float(p("threshold_bw", 0.01).value)
             self.regularization = float(p("regularization", 0.0).value)
             self.publish_groups = bool(p("publish_groups", True).value)
             self.stop_after = int(p("stop_after", 0).value)  # exit after this many frames (0: never)
-            model = load_model(self.model_spec)
+            model = load_model(self.model_spec, self.actuators or None)
             self.dec = Decomposer(model, threshold_bw=self.threshold_bw,
                                   regularization=self.regularization,
                                   contact_model=self.contact_model)
