@@ -2,7 +2,6 @@
 import json
 import os
 import pickle
-import time
 
 import numpy as np
 import pytest
@@ -50,17 +49,18 @@ def test_gait_state_crosses_processes(run_script, tmp_path):
     out = tmp_path / "got.pkl"
     sub = run_script("sub_state.py", out, 40)
     pub = run_script("pub_state.py", 42, 8)
-    # While both run: every UDP socket of the publisher is bound to 127.0.0.1 (hex 0100007F).
-    time.sleep(1.0)
-    if pub.poll() is None:
-        binds = udp_bindings(pub.pid)
-        assert binds, "publisher holds no UDP socket"
-        assert all(b.split(":")[0] == "0100007F" for b in binds), binds
+    # Once matched (the participant exists) and while it publishes: every UDP socket of the
+    # publisher is bound to 127.0.0.1 (hex 0100007F).
+    first = pub.stdout.readline()
+    assert "matched_after_s" in first, (first, pub.stderr.read() if pub.poll() is not None else "")
+    binds = udp_bindings(pub.pid)
+    assert binds, "publisher holds no UDP socket"
+    assert all(b.split(":")[0] == "0100007F" for b in binds), binds
     assert sub.wait(timeout=60) == 0, sub.stderr.read()
     pub.kill()
-    pub_out, _ = pub.communicate(timeout=10)
-    lines = [json.loads(x) for x in pub_out.splitlines() if x.strip()]
-    assert "matched_after_s" in lines[0], lines[:2]
+    pub.wait(timeout=10)
+    pub_out = pub.stdout.read()  # not communicate(): it would skip what readline() buffered
+    lines = [json.loads(first)] + [json.loads(x) for x in pub_out.splitlines() if x.strip()]
     stamps = {x["stamp_ns"] for x in lines[1:] if "stamp_ns" in x}
     got = pickle.loads(out.read_bytes())
     st = got["state"]

@@ -19,7 +19,7 @@ def start_and_signal(run_script, sig, executor="single"):
     except Exception:
         p.kill()
         raise
-    out, err = p.communicate(timeout=10)
+    out, err = p.stdout.read(), p.stderr.read()  # not communicate(): readline() buffered some
     return rc, out, err, time.monotonic() - t0
 
 
