@@ -387,6 +387,7 @@ class _Doc:
     def __init__(self, path: Path, error_class=ModelError):
         self.path = path
         self.error_class = error_class
+        self.notes: list[str] = []  # approximations met while reading functions
         p = expat.ParserCreate()
         root_holder: list[_Node] = []
         stack: list[_Node] = []
@@ -484,9 +485,13 @@ class _Doc:
             if el.tag in ("SimmSpline", "NaturalCubicSpline"):
                 return SimmSpline(self.floats(el, "x"), self.floats(el, "y"))
             if el.tag == "GCVSpline":
-                return GCVSplineFunction(self.floats(el, "x"), self.floats(el, "y"),
-                                         int(self.number(el, "half_order", 3)),
-                                         self.number(el, "error_variance", 0.0))
+                f = GCVSplineFunction(self.floats(el, "x"), self.floats(el, "y"),
+                                      int(self.number(el, "half_order", 3)),
+                                      self.number(el, "error_variance", 0.0))
+                if f.smoothing_ignored:
+                    self.notes.append(f"{self.path}:{el.line}: GCVSpline error_variance > 0: "
+                                      "interpolated, not smoothed")
+                return f
             if el.tag == "PiecewiseLinearFunction":
                 return PiecewiseLinearFunction(self.floats(el, "x"), self.floats(el, "y"))
             if el.tag == "PolynomialFunction":
@@ -919,6 +924,7 @@ class _Loader:
             extra = load_actuators(actuators, self, coords)
             names = {a.name for a in acts}
             acts += [a for a in extra if a.name not in names]
+        self.notes.extend(doc.notes)
         return OsimModel(
             name=m.name or self.path.stem, pin_model=sb.model, bodies=sb.bodies,
             coordinate_map=cmap, muscles=muscles, actuators=acts, source=str(self.path),

@@ -592,6 +592,19 @@ def test_model_errors_name_file_and_element(tmp_path, old, new, expect):
     assert msg.startswith(f"{p}:")
 
 
+def test_actuator_names_and_notes(tmp_path):
+    p = tmp_path / "m.osim"
+    p.write_text(synthetic_osim().replace("<error_variance>0</error_variance>",
+                                          "<error_variance>0.001</error_variance>"))
+    model = load_osim(p, actuators=["b_reserve", "c", "a_tx_reserve", "e_reserve"])
+    assert [(a.name, a.coordinate, a.kind) for a in model.actuators] == [
+        ("b_reserve", "b", "reserve"), ("c", "c", "reserve"),
+        ("a_tx_reserve", "a_tx", "residual"), ("e_reserve", "e", "reserve")]
+    assert any("GCVSpline error_variance > 0" in n for n in model.notes)
+    with pytest.raises(ModelError, match="actuator 'bogus'"):
+        load_osim(p, actuators=["bogus"])
+
+
 def test_with_contacts_hook(tmp_path):
     p = tmp_path / "m.osim"
     p.write_text(synthetic_osim())
@@ -806,3 +819,62 @@ def test_external_loads_errors(tmp_path):
     with pytest.raises(DataError, match="only ground is supported") as e:
         read_external_loads(p, data_path=DATA / "subject01_walk1_grf.mot")
     assert str(e.value).startswith(f"{p}:")
+
+
+@pytest.mark.xfail(strict=True, reason="gait_support.decomposition._model_to_full_column: a moving "
+                   "path point's own dp/dq is dropped when its coordinate has no identity full "
+                   "coordinate (every transform axis it drives is a non-identity function of it)")
+def test_moving_point_on_coordinate_without_identity_axis(tmp_path):
+    """The knee-like joint's rotation made 1·c + 0.1 (so no full coordinate equals c): lengths still
+    equal OpenSim's, but the moment arms about c of the muscle with the moving point do not."""
+    if osim is None:
+        pytest.skip("the opensim Python package is not installed")
+    text = synthetic_osim()
+    old = ('<coordinates>c</coordinates><axis>0 0 1</axis><LinearFunction name="function">'
+           '<coefficients>1 0</coefficients>')
+    assert old in text
+    p = tmp_path / "shifted.osim"
+    p.write_text(text.replace(old, old.replace("1 0<", "1 0.1<")))
+    model = load_osim(p)
+    assert "c" not in model.coordinate_map.full_names
+    ref, ours = OpenSimSide(p), OurSide(model)
+    names = [m.name for m in model.muscles]
+    for q in _synthetic_poses(model, 3):
+        ref.set(q)
+        ours.set(q)
+        (Lo, Ro), (L, R) = ref.geometry(names), ours.geometry()
+        assert np.abs(L - Lo).max() < 1e-12
+        assert np.abs(R - Ro).max() < 1e-9
+
+
+@pytest.mark.xfail(strict=True, reason="gait_support.decomposition._support_row caches support rows "
+                   "by id(model.pin_model): a new model that reuses a freed model's id gets the old "
+                   "model's rows (intermittent 'could not broadcast' / wrong Jacobians in later tests)")
+def test_support_cache_is_not_fooled_by_reused_ids():
+    import gc
+
+    from gait_support.decomposition import _support_row
+    from gait_support.model import CoordinateMap, Dof, Model, SkeletonBuilder
+
+    def chain(n):
+        b = SkeletonBuilder("chain")
+        parent = "ground"
+        for i in range(n):
+            b.add_body(f"b{i}", parent, pin.SE3.Identity(), [Dof("revolute", (0, 0, 1), f"q{i}")],
+                       1.0, (0.1, 0, 0), np.eye(3) * 0.01)
+            parent = f"b{i}"
+        return Model("chain", b.model, b.bodies, CoordinateMap(b.full_coordinates,
+                                                               b.full_coordinates))
+
+    for _ in range(100):
+        a = chain(5)
+        _support_row(a, 1)
+        freed = id(a.pin_model)
+        del a
+        gc.collect()
+        others = [chain(2) for _ in range(10)]  # freed memory is handed out again soon
+        hit = next((m for m in others if id(m.pin_model) == freed), None)
+        if hit is not None:
+            assert len(_support_row(hit, 1)) == hit.pin_model.nv
+            return
+    pytest.skip("no id was reused in 100 tries")
