@@ -22,18 +22,19 @@ Entities (fz in body weights, BW; COM acceleration in m/s²), per foot ``right``
   /support/<foot>/fig3/early|mid|late   the major ipsilateral muscle groups of each stance phase
                                   (Fig. 3 A: DF GMAX VAS GMEDP; B: GMEDA GMEDP; C: SOL GAS Ligaments)
   /support/<foot>/fig4            HAMS RF ADM ILPSO ERCSPN (Fig. 4)
-  /support/<foot>/events/<EV>     markers on the GRF at HS FF CTO HO CHS MO TO of that foot
+  /support/<foot>/events          markers on the GRF at HS FF CTO HO CHS MO TO of that foot (one
+                                  series, the marker shape tells the event: EVENT_LEGEND)
   /com/fig6a                      Muscles+Ligaments, Gravity, Total, Major Muscles (Fig. 6A)
   /com/fig6b                      ipsilateral and contralateral (C…) groups of the reference foot, LIG
-  /com/events/<EV>                the reference foot's events at 0 m/s²
-  /support/closure                max |Σ contributions − input| over right, left, total (BW)
+  /com/events                     the reference foot's events at 0 m/s²
+  /support/closure                max |Σ contributions - input| over right, left, total (BW)
   /events                         TextLog of every gait event
 3D (with a model and states; z up, m):
   /world/skeleton/segments        line strips between joint centres (Pinocchio forward kinematics)
   /world/skeleton/joints          joint centres
   /world/contacts                 the state's contact points (orange when loaded above threshold)
   /world/grf/input                each foot's input GRF at its centre of pressure (0.5 m per BW)
-  /world/grf/contributions        Σ contributions (vertical), beside the input arrow (+4 cm in x)
+  /world/grf/contributions        Σ contributions (vertical), beside the input arrow (+6 cm in x)
   /world/com                      the centre of mass
 """
 from __future__ import annotations
@@ -54,7 +55,7 @@ FIG3 = {"early": ("DF", "GMAX", "VAS", "GMEDP"), "mid": ("GMEDA", "GMEDP"),
         "late": ("SOL", "GAS")}
 FIG4 = ("HAMS", "RF", "ADM", "ILPSO", "ERCSPN")
 ARROW_M_PER_BW = 0.5
-CONTRIB_OFFSET = np.array([0.04, 0.0, 0.0])
+CONTRIB_OFFSET = np.array([0.06, 0.0, 0.0])
 DEFAULT_CYCLE_S = 1.1
 
 _GRAY, _WHITE = (150, 150, 150), (235, 235, 235)
@@ -62,6 +63,9 @@ _PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 
             (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207), (127, 127, 127)]
 _EVENT_MARKERS = {"HS": "Circle", "FF": "Diamond", "CTO": "Cross", "HO": "Up", "CHS": "Square",
                   "MO": "Down", "TO": "Asterisk"}
+# ASCII only: the viewer (egui, Inter font) panics on glyphs it lacks
+EVENT_LEGEND = "events: o HS, <> FF, x CTO, ^ HO, [] CHS, v MO, * TO"
+_OWN, _CONTRA = (250, 220, 60), (80, 220, 230)
 
 
 # --------------------------------------------------------------------------------------------
@@ -359,16 +363,13 @@ class RerunSupport:
                 continue
             rr.log(path, rr.SeriesLines(names=p.names, colors=p.colors, widths=p.widths),
                    static=True, recording=rec)
-        rr.log("/support/closure", rr.SeriesLines(names=["closure error |Σ − input| (BW)"],
+        rr.log("/support/closure", rr.SeriesLines(names=["closure error |Σ - input| (BW)"],
                                                   colors=[(200, 60, 60)]),
                static=True, recording=rec)
         for base in [f"/support/{n}" for n in FEET.values()] + ["/com"]:
-            for ev in EVENT_ORDER:
-                own = ev not in ("CTO", "CHS")
-                rr.log(f"{base}/events/{ev}", rr.SeriesPoints(
-                    names=[ev], markers=[_EVENT_MARKERS[ev]], marker_sizes=[6.0],
-                    colors=[(250, 220, 60) if own else (80, 220, 230)]), static=True,
-                    recording=rec)
+            rr.log(f"{base}/events", rr.SeriesPoints(names=[EVENT_LEGEND], colors=[_OWN],
+                                                     marker_sizes=[5.0]),
+                   static=True, recording=rec)
 
     def _set_layout(self, layout):
         self.flush()
@@ -542,14 +543,20 @@ class RerunSupport:
                 if label is None:
                     continue
                 y = gr if foot == "r" else gl
-                rows.setdefault(f"/support/{FEET[foot]}/events/{label}", []).append((te, pe, y))
+                rows.setdefault(f"/support/{FEET[foot]}/events", []).append((te, pe, y, label))
                 if foot == self.foot:
-                    rows.setdefault(f"/com/events/{label}", []).append((te, pe, 0.0))
+                    rows.setdefault("/com/events", []).append((te, pe, 0.0, label))
         for path, r in rows.items():
             et = np.array([x[0] for x in r])
             ep = np.array([np.nan if x[1] is None else x[1] for x in r], float)
             ey = np.array([x[2] for x in r])
-            self._send(path, self._index_groups(et, ep), lambda mask, ey=ey: rr.Scalars.columns(scalars=ey[mask]))
+            mk = np.array([_EVENT_MARKERS[x[3]] for x in r], dtype=object)
+            col = np.array([_CONTRA if x[3] in ("CTO", "CHS") else _OWN for x in r], np.uint8)
+            self._send(path, self._index_groups(et, ep),
+                       lambda m, ey=ey, mk=mk, col=col: [
+                           *rr.SeriesPoints.columns(markers=list(mk[m]), colors=col[m]).partition(
+                               [1] * int(m.sum())),
+                           *rr.Scalars.columns(scalars=ey[m])])
         if texts:
             tx = np.array(texts, dtype=object)
             self._send("/events", self._index_groups(np.array(tt), np.array(tp, float)),
@@ -566,10 +573,10 @@ class RerunSupport:
             rr.log("/world/skeleton/joints", rr.Points3D.from_fields(
                 colors=sk.joint_colors, radii=[0.022]), static=True, recording=rec)
             rr.log("/world/grf/input", rr.Arrows3D.from_fields(
-                colors=[_GRAY, _GRAY], radii=[0.008]),
+                colors=[(200, 200, 200), (200, 200, 200)], radii=[0.014]),
                 static=True, recording=rec)
             rr.log("/world/grf/contributions", rr.Arrows3D.from_fields(
-                colors=[(60, 200, 90), (60, 200, 90)], radii=[0.008]), static=True, recording=rec)
+                colors=[(60, 220, 90), (60, 220, 90)], radii=[0.014]), static=True, recording=rec)
             rr.log("/world/com", rr.Points3D.from_fields(colors=[(250, 220, 60)], radii=[0.035],
                                                          labels=["COM"]), static=True,
                    recording=rec)
@@ -632,35 +639,35 @@ def blueprint(foot: str = "r", timeline: str = CYCLE, live: bool = False, with_3
     def foot_tab(f):
         n = FEET[f]
         b = f"/support/{n}"
-        ev = f"{b}/events/**"
+        ev = f"{b}/events"
         return rrb.Vertical(
             rrb.Horizontal(
                 plot(f"Fig. 1 {n}: GRF components (BW)", f"{b}/grf", f"{b}/total", f"{b}/fig1", ev),
-                plot("Fig. 6A: vertical COM acceleration (m/s²)", "/com/fig6a", "/com/events/**")),
+                plot("Fig. 6A: vertical COM acceleration (m/s²)", "/com/fig6a", "/com/events")),
             rrb.Horizontal(
                 plot(f"Fig. 3A {n}: early stance (BW)", f"{b}/grf", f"{b}/fig3/early", ev),
                 plot(f"Fig. 3B {n}: mid-stance (BW)", f"{b}/grf", f"{b}/fig3/mid", ev),
                 plot(f"Fig. 3C {n}: late stance (BW)", f"{b}/grf", f"{b}/fig3/late", ev)),
             rrb.Horizontal(
                 plot("Fig. 6B: COM acceleration by muscle group (m/s²)", "/com/fig6b",
-                     "/com/events/**")),
+                     "/com/events")),
             row_shares=[1.2, 1.0, 0.8], name=f"{n} foot")
 
     extras = rrb.Vertical(
         rrb.Horizontal(*[plot(f"Fig. 2 {FEET[f]}: ipsi- and contralateral (BW)",
                               f"/support/{FEET[f]}/grf", f"/support/{FEET[f]}/fig2",
-                              f"/support/{FEET[f]}/events/**") for f in ("r", "l")]),
+                              f"/support/{FEET[f]}/events") for f in ("r", "l")]),
         rrb.Horizontal(*[plot(f"Fig. 4 {FEET[f]}: minor contributors (BW)",
                               f"/support/{FEET[f]}/grf", f"/support/{FEET[f]}/fig4",
-                              f"/support/{FEET[f]}/events/**") for f in ("r", "l")]),
-        plot("closure error |Σ contributions − input| (BW)", "/support/closure"),
+                              f"/support/{FEET[f]}/events") for f in ("r", "l")]),
+        plot("closure error |Σ contributions - input| (BW)", "/support/closure"),
         name="Figs. 2, 4, closure")
     other = "l" if foot == "r" else "r"
     tabs = rrb.Tabs(foot_tab(foot), foot_tab(other), extras, name="figures")
     left = [rrb.TextLogView(origin="/events", name="gait events")]
     if with_3d:
-        eye = rrb.EyeControls3D(kind=rrb.components.Eye3DKind.Orbital, position=(0.6, -3.6, 1.3),
-                                look_target=(0.6, 0.0, 0.8), eye_up=(0, 0, 1),
+        eye = rrb.EyeControls3D(kind=rrb.components.Eye3DKind.Orbital, position=(0.9, -2.6, 1.2),
+                                look_target=(0.3, 0.0, 0.75), eye_up=(0, 0, 1),
                                 tracking_entity="/world/com")
         left.insert(0, rrb.Spatial3DView(
             origin="/world", name="skeleton, contacts, GRF (gray: input, green: Σ contributions)",
