@@ -229,6 +229,15 @@ def build_parser() -> argparse.ArgumentParser:
     im.set_defaults(func=lambda a: __import__("gait_support.opensim_import",
                                               fromlist=["main_import"]).main_import(a))
 
+    so = sub.add_parser("estimate-forces",
+                        help="muscle forces by static optimization for a bag of gait states")
+    so.add_argument("input", help="MCAP of GaitState (kinematics and contact loads)")
+    so.add_argument("--model", default="default", help="'default' or an .osim file")
+    so.add_argument("--actuators", help="with an .osim model: its CMC actuators (reserves)")
+    so.add_argument("--output", "-o", required=True, help="MCAP of GaitState with forces")
+    so.set_defaults(func=lambda a: __import__("gait_support.static_optimization",
+                                              fromlist=["main_estimate"]).main_estimate(a))
+
     rp = sub.add_parser("report", help="draw the seed's figures from a support MCAP")
     rp.add_argument("input", help="MCAP with /gait_support/support and /gait_support/layout")
     rp.add_argument("--output", "-o", default="report.png", help=".png or .pdf")
