@@ -442,6 +442,7 @@ class BagReader:
             raise BagError(f"{self.path}: already read (open a new BagReader)")
         self._done = True
         want = set(topics) if topics is not None else None
+        finished = False  # read to the end (not stopped early by the caller, nor by an error)
         try:
             for opcode, body, pos in self._records():
                 if opcode == Opcode.CHUNK:
@@ -457,11 +458,13 @@ class BagReader:
                 elif opcode == Opcode.DATA_END:
                     # The summary section repeats schemas and channels only: done.
                     self.report.complete = True
+                    finished = True
                     return
                 else:
                     yield from self._handle(opcode, body, want)
+            finished = True
         finally:
-            if not self.report.complete or self.report.problems:
+            if finished and (not self.report.complete or self.report.problems):
                 log.warning("%s", self.report)
 
     def decode(self, m: BagMessage):
