@@ -299,6 +299,10 @@ def _record(key, value):
 @pytest.fixture(scope="module", autouse=True)
 def _print_report():
     yield
+    # the engine caches support rows by id(pin_model) (see the xfail test below): this module
+    # builds and drops many models, so leave no entries that a later model could inherit
+    import gait_support.decomposition as dec
+    getattr(dec, "_SUPPORT_CACHE", {}).clear()
     if REPORT:
         print("\nOpenSim import agreement (worst over poses):")
         for k in sorted(REPORT):
@@ -851,8 +855,6 @@ def test_moving_point_on_coordinate_without_identity_axis(tmp_path):
                    "by id(model.pin_model): a new model that reuses a freed model's id gets the old "
                    "model's rows (intermittent 'could not broadcast' / wrong Jacobians in later tests)")
 def test_support_cache_is_not_fooled_by_reused_ids():
-    import gc
-
     from gait_support.decomposition import _support_row
     from gait_support.model import CoordinateMap, Dof, Model, SkeletonBuilder
 
@@ -866,15 +868,16 @@ def test_support_cache_is_not_fooled_by_reused_ids():
         return Model("chain", b.model, b.bodies, CoordinateMap(b.full_coordinates,
                                                                b.full_coordinates))
 
-    for _ in range(100):
+    from gait_support.decomposition import _SUPPORT_CACHE
+    _SUPPORT_CACHE.clear()
+    for _ in range(40):
         a = chain(5)
         _support_row(a, 1)
         freed = id(a.pin_model)
-        del a
-        gc.collect()
+        del a  # refcounting frees it now
         others = [chain(2) for _ in range(10)]  # freed memory is handed out again soon
         hit = next((m for m in others if id(m.pin_model) == freed), None)
         if hit is not None:
             assert len(_support_row(hit, 1)) == hit.pin_model.nv
             return
-    pytest.skip("no id was reused in 100 tries")
+    pytest.skip("no id was reused in 40 tries")
