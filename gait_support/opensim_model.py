@@ -12,7 +12,10 @@ Standard-library XML (expat) only; no ``opensim`` import. What is read:
   Σ f_i axis_i], rotations body-fixed, in order, translations along the parent (F) frame's axes.
   Mapped to one Pinocchio composite joint: prismatic DOFs (axes in F) first, then revolute DOFs.
   A constant rotation is moved past the later rotations (R_c·Rot(a, θ) = Rot(R_c a, θ)·R_c) into the
-  body's placement; a constant translation shifts the joint placement.
+  body's placement; a constant translation shifts the joint placement. (OpenSim 4.6 itself is not
+  self-consistent for a non-zero constant rotation *between* two coordinate rotations: its
+  positions include it, its angular velocity leaves it out. Positions agree with OpenSim here;
+  velocities are the positions' derivatives. gait2354's constant rotations are all zero.)
 - Functions: ``LinearFunction``, ``Constant``, ``SimmSpline`` and ``NaturalCubicSpline`` (OpenSim reads
   the latter as a SimmSpline: the Forsythe-Malcolm-Moler cubic spline with end conditions from the
   cubics through the first and last four points, linear extrapolation with the end slopes —
@@ -554,7 +557,8 @@ def _component_path(node: _Node) -> str:
 @dataclass
 class OsimModel(Model):
     """A :class:`~.model.Model` read from an .osim file, with what the file says beyond it."""
-    motion_types: dict = field(default_factory=dict)  # coordinate → "rotational" | "translational" | "coupled"
+    # coordinate → "rotational" | "translational" | "coupled" (OpenSim's rule: the first axis it drives)
+    motion_types: dict = field(default_factory=dict)
     default_values: dict = field(default_factory=dict)  # coordinate → default value (rad or m)
     ranges: dict = field(default_factory=dict)  # coordinate → (lo, hi)
     locked: tuple = ()  # coordinates locked in the file (treated as free here)
@@ -1141,7 +1145,7 @@ RESIDUAL_NAMES = {"FX": ("prismatic", (1, 0, 0)), "FY": ("prismatic", (0, 1, 0))
                   "MY": ("revolute", (0, 1, 0)), "MZ": ("revolute", (0, 0, 1))}
 
 
-def actuators_from_names(names: Sequence[str], loader_or_model, coords=None,
+def actuators_from_names(names: Sequence[str], loader, coords=None,
                          skip: Sequence[str] = ()) -> list[CoordinateActuator]:
     """CoordinateActuators for CMC actuator names (e.g. the columns of ``Actuation_force.sto``).
 
@@ -1153,9 +1157,10 @@ def actuators_from_names(names: Sequence[str], loader_or_model, coords=None,
     residual's own generalized force component but drops its cross terms (the moment of FX..FZ
     about the pelvis origin; MX, MY's components on the other pelvis rotations away from the zero
     pose) — small for CMC's residuals, and reported as approximate. Names in ``skip`` (muscles)
-    and "time" are passed over; any other name raises a ModelError.
+    and "time" are passed over; any other name raises a ModelError. ``loader``: the model being
+    read (used through ``load_osim(path, actuators=names)``).
     """
-    ld = loader_or_model
+    ld = loader
     coords = list(coords if coords is not None else ld.coordinates)
     out = []
     skip = set(skip) | {"time"}
