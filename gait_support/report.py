@@ -157,16 +157,18 @@ def draw(s: Series, path=None, foot: str = "r", title: str | None = None, cycle_
     ax = axes[0, 2]
     grf_shade(ax)
     for g in FIG4:
-        ax.plot(X, y(_group(s, foot, sel, kind="muscle", group=g,
-                            side=foot if g != "ERCSPN" else None)), lw=1.4, label=g)
+        sd = foot if g != "ERCSPN" else None
+        if L.mask(kind="muscle", group=g, side=sd).any():
+            ax.plot(X, y(_group(s, foot, sel, kind="muscle", group=g, side=sd)), lw=1.4, label=g)
     ax.set_title("Fig. 4: minor contributors")
     # Fig. 3 A, B, C
     for j, (letter, (phase, groups, lig)) in enumerate(FIG3.items()):
         ax = axes[1, j]
         grf_shade(ax)
         for g in groups:
-            ax.plot(X, y(_group(s, foot, sel, kind="muscle", group=g, side=foot)), lw=1.6,
-                    label=g)
+            if L.mask(kind="muscle", group=g, side=foot).any():
+                ax.plot(X, y(_group(s, foot, sel, kind="muscle", group=g, side=foot)), lw=1.6,
+                        label=g)
         if lig:
             ax.plot(X, y(_group(s, foot, sel, kind="ligament")), lw=1.4, ls="--",
                     label="Ligaments")
@@ -224,7 +226,11 @@ def draw(s: Series, path=None, foot: str = "r", title: str | None = None, cycle_
         _mark(ax, evs)
         ax.set_xlabel(c.label)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best", framealpha=0.8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="best", framealpha=0.8)
+        if not ax.get_lines() or all(ln.get_label().startswith("_") for ln in ax.get_lines()):
+            ax.text(0.5, 0.5, "(no such muscles in this model)", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=8, color="0.4")
         ax.axhline(0, color="0.75", lw=0.5, zorder=0)
     for ax in list(axes[0]) + list(axes[1]) + [axes[3, 2]]:
         ax.set_ylabel("BW")

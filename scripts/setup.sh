@@ -134,3 +134,16 @@ ln -sfn "$ROOT/launch" "$SHARE/launch"
 
 "$VPY" -c 'import gait_support, gait_support_msgs.msg' || die "import check failed"
 say "done in $(( $(date +%s) - t0 )) s; python: $VPY"
+
+# ---- optional: software Vulkan for Rerun's headless viewer (tests/test_view.py screenshots) -------
+# Debian mesa-vulkan-drivers (lavapipe). Only as root with apt-get (CI); skipped when installed, or
+# with GAIT_SUPPORT_SKIP_VIEWER_DEPS=1; a failure only warns (the screenshot test then skips).
+if [[ -z "${GAIT_SUPPORT_SKIP_VIEWER_DEPS:-}" ]] && ! dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
+    if [[ "$(id -u)" == 0 ]] && command -v apt-get >/dev/null; then
+        say "viewer deps: apt-get install mesa-vulkan-drivers"
+        { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers; } >/dev/null 2>&1 \
+            || say "warning: mesa-vulkan-drivers not installed (headless viewer test will skip)"
+    else
+        say "viewer deps: mesa-vulkan-drivers missing (not root: headless viewer test will skip)"
+    fi
+fi
