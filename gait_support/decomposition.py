@@ -224,61 +224,81 @@ class MusclePaths:
                 seg_m.append(i)
         self.points = _PointSet(model, [p.body for p in pts],
                                 [(0.0, 0.0, 0.0) if p.is_moving else p.location for p in pts])
-        # moving points: (index, model coordinate, its full column, functions, body placement)
-        cmap = model.coordinate_map
-        self.moving = [(k, model.coordinate_index[p.coordinate],
-                        int(np.nonzero(_model_to_full_column(
-                            cmap, model.coordinate_index[p.coordinate]))[0][0]),
-                        p.functions, model.bodies[p.body].placement)
+        # moving points: (index, model coordinate, functions, body placement)
+        self.moving = [(k, model.coordinate_index[p.coordinate], p.functions,
+                        model.bodies[p.body].placement)
                        for k, p in enumerate(pts) if p.is_moving]
+        # the segments each moving point ends (+1) or starts (−1)
+        self.moving_segs = [(np.nonzero(np.array(seg_b, int) == k)[0],
+                             np.nonzero(np.array(seg_a, int) == k)[0]) for k, *_ in self.moving]
         self.seg_a, self.seg_b = np.array(seg_a, int), np.array(seg_b, int)
+        self.seg_m = np.array(seg_m, int)
         nm = len(model.muscles)
         self.incidence = np.zeros((nm, len(seg_a)))
-        self.incidence[np.array(seg_m, int), np.arange(len(seg_a))] = 1.0
-        # every point of complex muscles, positions computed per frame
-        cpts = [p for i in self.complex for p in model.muscles[i].points]
-        self.cpoints = _PointSet(model, [p.body for p in cpts],
-                                 [p.location for p in cpts]) if cpts else None
+        self.incidence[self.seg_m, np.arange(len(seg_a))] = 1.0
         self.joints_used = np.unique(np.concatenate(
-            [self.points.joints_used] + ([self.cpoints.joints_used] if cpts else [])))
+            [self.points.joints_used]
+            + [np.array([model.bodies[p.body].joint_id for i in self.complex
+                         for p in model.muscles[i].points], dtype=int)]))
+        self.support = support_matrix(model)
 
-    def evaluate(self, data, rot, trans, J, q: np.ndarray):
-        """Lengths (m,) and ∂l/∂q_full (m × nv_full) at the current kinematics (q: model coords)."""
+    def geometry(self, data, rot, trans, J, q: np.ndarray):
+        """Lengths (m,), ∂l/∂q_full (m × nv_full) of the points' motion with the skeleton, and
+        ∂l/∂q (m × n, model coordinates) of the moving points' own motion along their coordinate."""
         nm, nv = len(self.model.muscles), self.model.pin_model.nv
         lengths = np.zeros(nm)
         dldq = np.zeros((nm, nv))
+        own = np.zeros((nm, self.model.n))
         if self.simple:
             ps = self.points
             local = ps.local
             if self.moving:
                 local = local.copy()
-                extra = []
-                for k, ic, col, fs, pl in self.moving:
+                dp = []
+                for k, ic, fs, pl in self.moving:
                     x = q[ic]
                     local[k] = pl.act(np.array([f(x, 0) for f in fs], dtype=float))
-                    extra.append(pl.rotation @ np.array([f(x, 1) for f in fs], dtype=float))
+                    # ∂p/∂q_c of the point itself: R_joint · R_body · ∂loc/∂q_c
+                    dp.append(rot[ps.joint[k]] @ (pl.rotation @ np.array([f(x, 1) for f in fs],
+                                                                          dtype=float)))
             pos = np.einsum("nij,nj->ni", rot[ps.joint], local) + trans[ps.joint]
             Jp = ps.jacobians(J, pos)
-            for (k, ic, col, fs, pl), e in zip(self.moving, extra if self.moving else ()):
-                # the point's own motion along its coordinate: ∂p/∂q_c = R_joint · R_body · ∂loc/∂q_c
-                Jp[k, :, col] += rot[ps.joint[k]] @ e
             d = pos[self.seg_b] - pos[self.seg_a]
             L = np.linalg.norm(d, axis=1)
             u = d / L[:, None]
             dseg = np.einsum("si,siv->sv", u, Jp[self.seg_b] - Jp[self.seg_a])
             lengths += self.incidence @ L
             dldq += self.incidence @ dseg
+            for (k, ic, _, _), e, (ends, starts) in zip(self.moving, dp if self.moving else (),
+                                                        self.moving_segs):
+                for sgn, segs in ((1.0, ends), (-1.0, starts)):
+                    for sg in segs:
+                        own[self.seg_m[sg], ic] += sgn * (u[sg] @ e)
         if self.complex:
-            self._complex(data, rot, trans, J, q, lengths, dldq)
+            self._complex(rot, trans, J, q, lengths, dldq, own)
+        return lengths, dldq, own
+
+    def moment_arms(self, data, rot, trans, J, q: np.ndarray, T: np.ndarray | None = None):
+        """Lengths (m,) and R(q) = −∂l/∂q (n × m, model coordinates; T = ∂q_full/∂q)."""
+        lengths, dldq, own = self.geometry(data, rot, trans, J, q)
+        return lengths, -((dldq if T is None else dldq @ T) + own).T
+
+    def evaluate(self, data, rot, trans, J, q: np.ndarray):
+        """Lengths and ∂l/∂q_full (m × nv_full), the moving points' own terms put on their
+        coordinate's full column (exact where that coordinate is a full coordinate itself; use
+        :meth:`moment_arms` for R in model coordinates in every case)."""
+        lengths, dldq, own = self.geometry(data, rot, trans, J, q)
+        cm = self.model.coordinate_map
+        for f, k in zip(cm.identity_full, cm.identity_model):
+            dldq[:, f] += own[:, k]
         return lengths, dldq
 
-    def _complex(self, data, rot, trans, J, q, lengths, dldq):
+    def _complex(self, rot, trans, J, q, lengths, dldq, own):
         model = self.model
         ci = model.coordinate_index
-        cm = model.coordinate_map
         for i in self.complex:
             m = model.muscles[i]
-            P, Js = [], []
+            P, Js, Ds = [], [], []
             for p in m.points:
                 b = model.bodies[p.body]
                 if p.is_conditional:
@@ -286,57 +306,38 @@ class MusclePaths:
                     if not (p.range[0] <= x <= p.range[1]):
                         continue
                 R, t = rot[b.joint_id], trans[b.joint_id]
-                extra = None
+                dp = None
                 if p.is_moving:
                     x = q[ci[p.coordinate]]
                     loc = np.array([float(f(x, 0)) for f in p.functions])
                     dloc = np.array([float(f(x, 1)) for f in p.functions])
-                    # d p_world / d q_c (model coordinate) = R_joint · R_body · dloc
-                    extra = R @ (b.placement.rotation @ dloc)
+                    dp = (ci[p.coordinate], R @ (b.placement.rotation @ dloc))
                 else:
                     loc = np.asarray(p.location, float)
-                local = b.placement.act(loc)
-                pos = R @ local + t
-                sup = _support_row(model, b.joint_id)
-                Jp = _point_jacobians(J, pos[None, :], sup[None, :])[0]
-                if extra is not None:
-                    # add the moving point's own motion along its coordinate (full column(s))
-                    k = ci[p.coordinate]
-                    Jp = Jp + np.outer(extra, _model_to_full_column(cm, k))
+                pos = R @ b.placement.act(loc) + t
                 P.append(pos)
-                Js.append(Jp)
+                Js.append(_point_jacobians(J, pos[None, :], self.support[[b.joint_id]])[0])
+                Ds.append(dp)
             for a in range(len(P) - 1):
                 d = P[a + 1] - P[a]
                 L = np.linalg.norm(d)
                 u = d / L
                 lengths[i] += L
                 dldq[i] += u @ (Js[a + 1] - Js[a])
+                for sgn, dp in ((1.0, Ds[a + 1]), (-1.0, Ds[a])):
+                    if dp is not None:
+                        own[i, dp[0]] += sgn * (u @ dp[1])
 
 
-_SUPPORT_CACHE: dict = {}
-
-
-def _support_row(model: Model, jid: int) -> np.ndarray:
-    key = (id(model.pin_model), jid)
-    row = _SUPPORT_CACHE.get(key)
-    if row is None:
-        pm = model.pin_model
-        row = np.zeros(pm.nv)
-        for a in pm.supports[jid]:
+def support_matrix(model: Model) -> np.ndarray:
+    """(njoints × nv): row j marks the coordinates that move joint j (its kinematic chain)."""
+    pm = model.pin_model
+    sup = np.zeros((pm.njoints, pm.nv))
+    for j in range(1, pm.njoints):
+        for a in pm.supports[j]:
             if a > 0:
-                row[pm.idx_vs[a]:pm.idx_vs[a] + pm.nvs[a]] = 1.0
-        _SUPPORT_CACHE[key] = row
-    return row
-
-
-def _model_to_full_column(cm, k: int) -> np.ndarray:
-    """A full-coordinate vector that stands for a unit change of model coordinate k in a term that
-    is expressed per model coordinate (moving path points). Mapped back with T⁺ (identity rows)."""
-    v = np.zeros(cm.n_full)
-    hit = np.nonzero(cm.identity_model == k)[0]
-    if len(hit):
-        v[cm.identity_full[hit[0]]] = 1.0
-    return v
+                sup[j, pm.idx_vs[a]:pm.idx_vs[a] + pm.nvs[a]] = 1.0
+    return sup
 
 
 # --------------------------------------------------------------------------------------------
@@ -522,9 +523,7 @@ class Decomposer:
         self._maps: dict = {}
         pm = model.pin_model
         self._kin = _JointKinematics(pm.njoints)
-        self._support = np.zeros((pm.njoints, pm.nv))
-        for j in range(1, pm.njoints):
-            self._support[j] = _support_row(model, j)
+        self._support = self.paths.support
         feet = []
         for foot in ("r", "l"):
             idx = np.nonzero(self.contact_foot == foot)[0]
@@ -630,8 +629,7 @@ class Decomposer:
             Je = Je @ T
 
         # muscle moment arms R = −∂l/∂q (unit force columns)
-        _, dldq = self.paths.evaluate(data, rot, trans, J, q)
-        R = -(dldq if ident else dldq @ T).T  # (n, m)
+        _, R = self.paths.moment_arms(data, rot, trans, J, q, None if ident else T)  # (n, m)
 
         n = m.n
         tau = np.zeros((n, self.k))

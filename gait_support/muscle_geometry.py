@@ -44,9 +44,7 @@ def moment_arms(model: Model, q) -> tuple[np.ndarray, np.ndarray]:
     for j in range(1, pm.njoints):
         rot[j] = data.oMi[j].rotation
         trans[j] = data.oMi[j].translation
-    lengths, dldq = paths.evaluate(data, rot, trans, data.J, q)
-    R = -(dldq if cm.is_identity else dldq @ T).T
-    return lengths, R
+    return paths.moment_arms(data, rot, trans, data.J, q, None if cm.is_identity else T)
 
 
 def moment_arm(model: Model, q, muscle: str, coordinate: str) -> float:

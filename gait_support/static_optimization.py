@@ -54,7 +54,7 @@ class StaticOptimizer:
         pin.computeJointJacobians(pm, data)
         J = data.J.copy()
         kin = self.kin.update(data)
-        _, dldq = self.paths.evaluate(data, kin.rot, kin.trans, J, q)
+        _, R = self.paths.moment_arms(data, kin.rot, kin.trans, J, q, T)
         M = pin.crba(pm, data, qf)
         h = pin.nonLinearEffects(pm, data, qf, vf)
         qdd_f = T @ qdd + af
@@ -72,7 +72,6 @@ class StaticOptimizer:
             Jp = _point_jacobians(J, np.asarray(cop)[None, :], sup)[0]
             ext += Jp.T @ F + (J[3:] * sup).T @ Tq
         need = T.T @ (tau_full - ext) - self.dec._ligament_torque(q, qd)
-        R = -(dldq @ T).T
         return need, R
 
     def solve(self, st: GaitState) -> GaitState:

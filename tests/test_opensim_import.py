@@ -267,8 +267,7 @@ class OurSide:
         pm, data = self.model.pin_model, self.data
         rot = np.array([data.oMi[j].rotation for j in range(pm.njoints)])
         trans = np.array([data.oMi[j].translation for j in range(pm.njoints)])
-        L, dldq = self.paths.evaluate(data, rot, trans, data.J, self.q)
-        return L, -(dldq @ self.T).T  # (n, m), as the engine does
+        return self.paths.moment_arms(data, rot, trans, data.J, self.q, self.T)  # (n, m)
 
 
 def random_poses(model, n=10, seed=0):
@@ -740,8 +739,7 @@ def test_cmc_data_obey_equations_of_motion(subject):
         need = T.T @ (pin.crba(pm, data, qf) @ (T @ qdd + af) + pin.nonLinearEffects(pm, data, qf, vf))
         rot = np.array([data.oMi[j].rotation for j in range(pm.njoints)])
         trans = np.array([data.oMi[j].translation for j in range(pm.njoints)])
-        _, dldq = paths.evaluate(data, rot, trans, data.J, q)
-        tau = -(dldq @ T).T @ a.muscle_forces[i][mi]
+        tau = paths.moment_arms(data, rot, trans, data.J, q, T)[1] @ a.muscle_forces[i][mi]
         np.add.at(tau, aidx, a.actuator_forces[i][ai])
         for foot in ("r", "l"):
             f = e.foot(foot)
@@ -825,9 +823,6 @@ def test_external_loads_errors(tmp_path):
     assert str(e.value).startswith(f"{p}:")
 
 
-@pytest.mark.xfail(strict=True, reason="gait_support.decomposition._model_to_full_column: a moving "
-                   "path point's own dp/dq is dropped when its coordinate has no identity full "
-                   "coordinate (every transform axis it drives is a non-identity function of it)")
 def test_moving_point_on_coordinate_without_identity_axis(tmp_path):
     """The knee-like joint's rotation made 1·c + 0.1 (so no full coordinate equals c): lengths still
     equal OpenSim's, but the moment arms about c of the muscle with the moving point do not."""
@@ -851,11 +846,9 @@ def test_moving_point_on_coordinate_without_identity_axis(tmp_path):
         assert np.abs(R - Ro).max() < 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="gait_support.decomposition._support_row caches support rows "
-                   "by id(model.pin_model): a new model that reuses a freed model's id gets the old "
-                   "model's rows (intermittent 'could not broadcast' / wrong Jacobians in later tests)")
-def test_support_cache_is_not_fooled_by_reused_ids():
-    from gait_support.decomposition import _support_row
+def test_support_rows_belong_to_their_own_model():
+    """Each model's support matrix is its own (an id-keyed cache once mixed models up)."""
+    from gait_support.decomposition import MusclePaths, support_matrix
     from gait_support.model import CoordinateMap, Dof, Model, SkeletonBuilder
 
     def chain(n):
@@ -868,16 +861,10 @@ def test_support_cache_is_not_fooled_by_reused_ids():
         return Model("chain", b.model, b.bodies, CoordinateMap(b.full_coordinates,
                                                                b.full_coordinates))
 
-    from gait_support.decomposition import _SUPPORT_CACHE
-    _SUPPORT_CACHE.clear()
-    for _ in range(40):
+    for _ in range(20):
         a = chain(5)
-        _support_row(a, 1)
-        freed = id(a.pin_model)
-        del a  # refcounting frees it now
-        others = [chain(2) for _ in range(10)]  # freed memory is handed out again soon
-        hit = next((m for m in others if id(m.pin_model) == freed), None)
-        if hit is not None:
-            assert len(_support_row(hit, 1)) == hit.pin_model.nv
-            return
-    pytest.skip("no id was reused in 40 tries")
+        assert MusclePaths(a).support.shape == (6, 5)
+        del a
+        for m in [chain(2) for _ in range(5)]:
+            sup = support_matrix(m)
+            assert sup.shape == (3, 2) and sup[2].tolist() == [1.0, 1.0]
