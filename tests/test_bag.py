@@ -238,7 +238,7 @@ def test_rosbag2_metadata_record_parses_as_rosbag2_metadata(bag_path, tmp_path):
     # Channel metadata: offered_qos_profiles as a YAML list and the type hash.
     ch = {c.topic: c for c in r.channels.values()}
     q = yaml.safe_load(ch[T.STATE].metadata["offered_qos_profiles"])
-    assert q[0]["reliability"] == "reliable" and q[0]["depth"] == 100
+    assert q[0]["reliability"] == "reliable" and q[0]["depth"] == T.QOS[T.STATE]["depth"]
     assert ch[T.STATE].metadata["topic_type_hash"].startswith("RIHS01_")
 
 
