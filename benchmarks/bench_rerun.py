@@ -50,10 +50,11 @@ def _inputs(n):
     return model, frames, states
 
 
-def _stream(path, frames, states, model, batch, max_latency_s=0.1):
+def _stream(path, frames, states, model, batch, max_latency_s=0.1, plot_rate=None):
     from gait_support.rerun_view import RerunSupport, blueprint, open_recording
     rec = open_recording(rrd=str(path), default_blueprint=blueprint(live=True))
-    rs = RerunSupport(rec, batch=batch, model=model, max_latency_s=max_latency_s)
+    rs = RerunSupport(rec, batch=batch, model=model, max_latency_s=max_latency_s,
+                      plot_rate=plot_rate)
     t0 = time.perf_counter()
     if states is None:
         for fr in frames:
@@ -70,36 +71,30 @@ def _stream(path, frames, states, model, batch, max_latency_s=0.1):
     return len(frames) / dt, path.stat().st_size
 
 
+CASES = (  # label, batch, max latency (s), 3D states, plot rate (Hz)
+    ("viewer-style (batch 50, 0.1 s)", 50, 0.1, False, None),
+    ("viewer-style (batch 50, 0.1 s), 3D 50 Hz", 50, 0.1, True, None),
+    ("logger file (batch 500, 1 s), 3D 50 Hz", 500, 1.0, True, None),
+    ("logger file, plots at 250 Hz, 3D 50 Hz", 500, 1.0, True, 250.0),
+    ("gait-support view (batch 2000), 3D 50 Hz", 2000, None, True, None),
+)
+
+
 def main():
     res = {}
     n = int(SECONDS * 1000)
     model, frames, states = _inputs(n)
     per_min = 60.0 / SECONDS / 1e6
     with tempfile.TemporaryDirectory() as d:
-        for label, batch, with_states in (("live, batch 50", 50, False),
-                                          ("live, batch 50, 3D at 50 Hz", 50, True),
-                                          ("batch 2000, 3D at 50 Hz", 2000, True)):
-            p = Path(d) / f"{batch}_{with_states}.rrd"
+        for i, (label, batch, lat, with_states, plot_rate) in enumerate(CASES):
+            p = Path(d) / f"case{i}.rrd"
             fps, size = _stream(p, frames, states if with_states else None, model, batch,
-                                max_latency_s=None if batch > 50 else 0.1)
+                                max_latency_s=lat, plot_rate=plot_rate)
             res[f"{label}: frames/s"] = fps
-            res[f"{label}: MB per minute at 1 kHz"] = size * per_min
-            if batch == 50 and with_states:
-                import subprocess
-                import sys
-                exe = Path(sys.executable).parent / "rerun"
-                out = Path(d) / "opt.rrd"
-                t0 = time.perf_counter()
-                r = subprocess.run([str(exe), "rrd", "optimize", str(p), "-o", str(out)],
-                                   capture_output=True, text=True)
-                if r.returncode == 0 and out.exists():
-                    res[f"{label}, after `rerun rrd optimize`: MB per minute"] = \
-                        out.stat().st_size * per_min
-                    res["rerun rrd optimize: s per minute of data"] = \
-                        (time.perf_counter() - t0) * 60.0 / SECONDS
+            res[f"{label}: MB per minute of 1 kHz data"] = size * per_min
     return res
 
 
 if __name__ == "__main__":
     for k, v in main().items():
-        print(f"{k:60s} {v:12.3f}")
+        print(f"{k:70s} {v:10.1f}")

@@ -153,7 +153,7 @@ def cmd_view(a) -> int:
     model = _model(a.model) if states else None
     out = Path(a.output) if a.output else Path(a.input).with_suffix(".rrd")
     info = record(out, frames, states, model=model, foot=a.foot, state_rate=a.state_rate,
-                  timeline=TIME if a.timeline == "time" else CYCLE)
+                  timeline=TIME if a.timeline == "time" else CYCLE, plot_rate=a.plot_rate or None)
     print(f"{out}: {info['frames']} frames, {info['states']} states in 3D, "
           f"{info['heel_strikes']} heel-strikes, {out.stat().st_size / 1e6:.1f} MB "
           f"({info['seconds']:.1f} s)" + ("" if states else "; no states: plots only (--states BAG)"))
@@ -255,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--foot", default="r", choices=("r", "l"), help="reference foot (gait cycle)")
     v.add_argument("--state-rate", type=float, default=50.0,
                    help="Hz of trial time of the 3D view (0: no 3D)")
+    v.add_argument("--plot-rate", type=float, default=0.0,
+                   help="Hz of trial time kept in the plots (0: every frame; 250 makes a 1 kHz "
+                   "trial ~3x smaller)")
     v.add_argument("--timeline", default="cycle", choices=("cycle", "time"),
                    help="timeline the recording opens on")
     v.set_defaults(func=cmd_view)

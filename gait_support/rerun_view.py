@@ -701,7 +701,7 @@ def open_recording(app_id: str = "gait_support", rrd: str | None = None,
 
 def record(path, frames, states=(), model=None, foot: str = "r", state_rate: float = 50.0,
            timeline: str = CYCLE, batch: int = 2000, recording_id: str | None = None,
-           app_id: str = "gait_support") -> dict:
+           app_id: str = "gait_support", plot_rate: float | None = None) -> dict:
     """Write a batch recording: ``frames`` (FrameResults or (layout, SupportFrame) pairs),
     ``states`` (GaitStates for the 3D view; needs ``model``) → ``path`` (.rrd). Exact gait cycle
     (every heel-strike known). Returns counts and timings."""
@@ -716,7 +716,7 @@ def record(path, frames, states=(), model=None, foot: str = "r", state_rate: flo
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     rec.save(str(path), default_blueprint=bp)
     rs = RerunSupport(rec, batch=batch, model=model, state_rate=state_rate, foot=foot,
-                      cycle=clock, max_latency_s=None)
+                      cycle=clock, max_latency_s=None, plot_rate=plot_rate)
     # states first at each time (the Σ arrow needs the state's centre of pressure)
     st_iter = iter(states if with_3d else ())
     pending = next(st_iter, None)
