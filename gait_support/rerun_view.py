@@ -88,8 +88,7 @@ def panels(layout, foot: str = "r") -> dict:
     """Entity path → Panel for a layout. ``foot``: the reference foot of the COM panels."""
     k = len(layout.names)
     kinds, groups, sides = (np.array(x) for x in (layout.kinds, layout.groups, layout.sides))
-    bw = float(layout.body_weight) if layout.body_weight and np.isfinite(
-        layout.body_weight) else 1.0
+    bw = _bw(layout)
 
     def row(mask, measured=0.0):
         return np.append(np.asarray(mask, dtype=float), measured)
@@ -151,8 +150,12 @@ def panels(layout, foot: str = "r") -> dict:
     if lig.any():
         rows.append(("LIG", row(lig)))
     add("/com/fig6b", rows, "com", 1.0)
-    add("/support/closure", [], "total", 1 / bw)  # filled from closure_error, not a matrix
     return out
+
+
+def _bw(layout) -> float:
+    bw = float(layout.body_weight)
+    return bw if np.isfinite(bw) and bw > 0 else 1.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -359,8 +362,6 @@ class RerunSupport:
     def _static(self):
         rr, rec = self.rr, self.rec
         for path, p in self.panels.items():
-            if path == "/support/closure":
-                continue
             rr.log(path, rr.SeriesLines(names=p.names, colors=p.colors, widths=p.widths),
                    static=True, recording=rec)
         rr.log("/support/closure", rr.SeriesLines(names=["closure error |Σ - input| (BW)"],
@@ -391,7 +392,7 @@ class RerunSupport:
         self.cycle.update(t, events)
         pct = self.cycle.pct(t)
         meas, clo = _frame_arrays(frame)
-        bw = lay.body_weight
+        bw = _bw(lay)
         for e in events:  # marker heights: the input GRF of each foot (BW)
             self._events.append((t, pct, e, meas[0] / bw, meas[1] / bw))
         cop = self._cop.pop(int(round(t * 1e9)), None)
@@ -502,13 +503,11 @@ class RerunSupport:
             X["com"] = np.column_stack([np.asarray(self._src["com"], float), np.zeros(len(t))])
             groups = self._index_groups(t, pct)
             for path, p in self.panels.items():
-                if path == "/support/closure":
-                    continue
                 v = (X[p.source] @ p.W.T) * p.scale  # (n, n_series)
                 m = v.shape[1]
                 self._send(path, groups, lambda mask, v=v, m=m: rr.Scalars.columns(
                     scalars=v[mask].reshape(-1)).partition([m] * int(mask.sum())))
-            clo = np.asarray(self._closure, float) / self.layout.body_weight
+            clo = np.asarray(self._closure, float) / _bw(self.layout)
             self._send("/support/closure", groups,
                        lambda mask: rr.Scalars.columns(scalars=clo[mask]))
         if self._events:

@@ -434,3 +434,34 @@ def test_the_viewer_renders_the_plots_and_the_skeleton(viewer, rrd, tmp_path):
     if shots:
         shots.mkdir(parents=True, exist_ok=True)
         shutil.copy(full, shots / "viewer.png")
+
+
+def test_live_stream_into_the_viewer(viewer, trial, tmp_path):
+    """The logger's path: frames streamed over gRPC (loopback) in small batches, with states."""
+    client, log = viewer
+    model, states, results = trial
+    url = client.url
+    rec = RV.open_recording(connect=url, recording_id="live-test")
+    rs = RV.RerunSupport(rec, batch=50, model=model)
+    for st, r in zip(states, results):
+        if rs.wants_state(st.time):
+            rs.add_state(st)
+        rs.add_frame(r)
+    rs.flush()
+    rec.flush()
+    rec.disconnect()
+    rid = None
+    for _ in range(50):
+        state = client.get_state()
+        rid = next((r for r in state.recordings if r.store_id.endswith(":live-test")), None)
+        if rid and any(t.name == "time" and t.end >= _ns(results[-1].time) for t in rid.timelines):
+            break
+        time.sleep(0.2)
+    assert rid is not None, [r.store_id for r in client.get_state().recordings]
+    client.set_time("time", duration=1.0, play_state="paused", recording=rid.store_id)
+    time.sleep(0.5)
+    state = client.get_state()
+    fig1 = next(v for v in state.views if v.name.startswith("Fig. 1 right"))
+    plot = _png(client.take_screenshot(fig1.view_id))
+    assert plot.std() > 0.04 and len(np.unique((plot * 31).astype(int).reshape(-1, 3),
+                                               axis=0)) > 60
