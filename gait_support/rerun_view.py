@@ -132,7 +132,7 @@ def panels(layout, foot: str = "r") -> dict:
              (_PALETTE[7], 1.0)])
         add(f"{base}/fig2", [("Muscles+Ligaments", row(ml)), ("Ipsi. Muscles+Ligaments", row(ipsi)),
                              ("Contra. Muscles", row(musc & (sides == o)))], f, 1 / bw,
-            [((110, 110, 110), 6.0), (_PALETTE[0], 2.0), (_PALETTE[1], 2.0)])
+            [((190, 150, 90), 6.0), (_PALETTE[0], 2.0), (_PALETTE[1], 2.0)])
         for ph, gs in FIG3.items():
             rows = group_rows(gs, {f})
             if ph == "late" and lig.any():
@@ -614,9 +614,10 @@ class RerunSupport:
 # --------------------------------------------------------------------------------------------
 # Blueprint, recording, batch
 # --------------------------------------------------------------------------------------------
-def blueprint(foot: str = "r", timeline: str = CYCLE, live: bool = False, with_3d: bool = True):
+def blueprint(foot: str = "r", timeline: str = CYCLE, live: bool = False, with_3d: bool = True,
+              tab: int = 0):
     """The recording's layout: 3D scene and event log on the left, the seed's figures on the
-    right (a tab per foot and one with Figs. 2, 4 and the closure error)."""
+    right (a tab per foot and one with Figs. 2, 4 and the closure error; ``tab``: the one shown)."""
     import rerun.blueprint as rrb
     from rerun.components import Plane3D
 
@@ -662,7 +663,7 @@ def blueprint(foot: str = "r", timeline: str = CYCLE, live: bool = False, with_3
         plot("closure error |Σ contributions - input| (BW)", "/support/closure"),
         name="Figs. 2, 4, closure")
     other = "l" if foot == "r" else "r"
-    tabs = rrb.Tabs(foot_tab(foot), foot_tab(other), extras, name="figures")
+    tabs = rrb.Tabs(foot_tab(foot), foot_tab(other), extras, name="figures", active_tab=tab)
     left = [rrb.TextLogView(origin="/events", name="gait events")]
     if with_3d:
         eye = rrb.EyeControls3D(kind=rrb.components.Eye3DKind.Orbital, position=(0.9, -2.6, 1.2),
@@ -700,7 +701,7 @@ def open_recording(app_id: str = "gait_support", rrd: str | None = None,
 
 def record(path, frames, states=(), model=None, foot: str = "r", state_rate: float = 50.0,
            timeline: str = CYCLE, batch: int = 2000, recording_id: str | None = None,
-           app_id: str = "gait_support", plot_rate: float | None = None) -> dict:
+           app_id: str = "gait_support", plot_rate: float | None = None, tab: int = 0) -> dict:
     """Write a batch recording: ``frames`` (FrameResults or (layout, SupportFrame) pairs),
     ``states`` (GaitStates for the 3D view; needs ``model``) → ``path`` (.rrd). Exact gait cycle
     (every heel-strike known). Returns counts and timings."""
@@ -711,7 +712,7 @@ def record(path, frames, states=(), model=None, foot: str = "r", state_rate: flo
     clock = CycleClock.from_events(times, [tuple(fr.events) for fr in frames], foot)
     with_3d = model is not None
     bp = blueprint(foot=foot, timeline=timeline if len(clock.hs) else TIME, live=False,
-                   with_3d=with_3d)
+                   with_3d=with_3d, tab=tab)
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     rec.save(str(path), default_blueprint=bp)
     rs = RerunSupport(rec, batch=batch, model=model, state_rate=state_rate, foot=foot,
