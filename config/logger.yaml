@@ -8,3 +8,8 @@
     rerun_connect: ""            # a Rerun viewer's gRPC URL, e.g. rerun+http://127.0.0.1:9876/proxy
     chunk_size: 524288           # bytes; at most one chunk (and 1 s, see bag.py) lost on kill -9
     stop_after: 0                # exit once this many state and support messages are recorded
+    # Rerun (rrd / rerun_connect): 3D view and plot rates
+    model: "default"             # skeleton of the 3D view ('default' or an .osim; as the decomposition)
+    rerun_state_rate: 50.0       # Hz (wall time) of states decoded for the 3D view; 0: no 3D
+    rerun_plot_rate: 0.0         # Hz (trial time) kept in the plots; 0: every frame. 250 makes a
+                                 # 1 kHz stream ~18 MB of .rrd per minute instead of ~60
