@@ -336,6 +336,7 @@ class RerunSupport:
         self.threshold_bw = threshold_bw
         self._last_state_t = -np.inf
         self.plot_dt = 1.0 / plot_rate if plot_rate and plot_rate > 0 else 0.0
+        self.batch_3d = max(1, int(round(0.1 / self.state_dt))) if self.state_dt else 1
         self._last_plot_t = -np.inf
         self._cop: dict = {}  # trial time (ns) → COP per foot of the states logged
         self._static_3d = False
@@ -415,7 +416,7 @@ class RerunSupport:
         if len(self._t) >= self.batch or (
                 self.max_latency_s is not None
                 and _time.perf_counter() - self._last_send > self.max_latency_s):
-            self.flush()
+            self.flush(states=len(self._st_t) >= self.batch_3d)
 
     def add(self, layout, time_s, fz_right, fz_left, fz_total, com_az, measured, closure,
             events=()):
@@ -491,8 +492,9 @@ class RerunSupport:
         for mask, idx in groups:
             self.rr.send_columns(path, indexes=idx, columns=columns_fn(mask), recording=self.rec)
 
-    def flush(self):
-        """Send everything buffered."""
+    def flush(self, states: bool = True):
+        """Send everything buffered (``states``: the 3D scene too; the automatic flushes send it
+        once ``batch_3d`` states are buffered: each send costs ~0.2 ms whatever its size)."""
         rr = self.rr
         self._last_send = _time.perf_counter()
         if self._t:
@@ -522,7 +524,7 @@ class RerunSupport:
                            origins=o[mask].reshape(-1, 3), vectors=vv[mask].reshape(-1, 3)
                        ).partition([2] * int(mask.sum())))
         self._reset()
-        if self._st_t:
+        if states and self._st_t:
             self._flush_3d()
 
     def _send_events(self):
