@@ -268,6 +268,45 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=float, default=200.0, help="Hz")
     s.add_argument("--speed", type=float, default=1.3, help="m/s")
     s.set_defaults(func=cmd_simulate)
+
+    cc = sub.add_parser("compare-contact", help="one trial decomposed with the three contact "
+                        "models (points, rolling, weld), per group and stance phase")
+    cc.add_argument("trial", nargs="?", default=str(DEFAULT_BAG),
+                    help="MCAP of GaitState with per-point contact (default: the bundled "
+                    "simulated walk), or 'opensim' / the OpenSim data folder (subject01's CMC "
+                    "window, force plates split over five points per foot)")
+    cc.add_argument("--output", "-o", default="out/compare_contact",
+                    help="folder for <trial>_contact.csv and .png")
+    cc.add_argument("--model", default="default", help="model of an MCAP's states")
+    cc.add_argument("--foot", default="r", choices=("r", "l"), help="reference foot")
+    cc.add_argument("--threshold-bw", type=float, default=0.01,
+                    help="enforce contact points whose vertical force exceeds this × BW")
+    cc.add_argument("--max-frames", type=int, default=None, help="only the first N states")
+    cc.set_defaults(func=lambda a: 0 if __import__(
+        "gait_support.compare_contact", fromlist=["run"]).run(
+        a.trial, a.output, a.model, a.foot, a.threshold_bw, a.max_frames) else 1)
+
+    co = sub.add_parser("compare-opensim", help="our decomposition against OpenSim 4.6 "
+                        "InducedAccelerations on subject01's CMC trial (runs OpenSim)")
+    co.add_argument("--data", default=None, help="the OpenSim data folder (default: "
+                    "$GAIT_SUPPORT_OPENSIM_DATA or ../shared/data/opensim_gait2354)")
+    co.add_argument("--output", "-o", default="out/compare_opensim",
+                    help="folder for compare_opensim.csv/.png/.json and OpenSim's run")
+    co.add_argument("--kinematics", default="cmc", choices=("cmc", "ik"),
+                    help="ours: CMC's q/u/udot (the states OpenSim reads) or IK + 6 Hz spline")
+    co.add_argument("--frames", default="actuation", choices=("actuation", "all"),
+                    help="OpenSim's frames: the 54 Actuation_force rows, or all 522 states rows")
+    co.add_argument("--iaa-dir", default=None,
+                    help="read an earlier OpenSim IAA results folder instead of running it")
+    co.add_argument("--friction-coefficient", type=float, default=0.5,
+                    help="RollingOnSurfaceConstraint's (OpenSim default 0.5)")
+    co.add_argument("--contact-radius", type=float, default=0.01,
+                    help="RollingOnSurfaceConstraint's, m (OpenSim default 0.01)")
+    co.add_argument("--residuals", default="cmc", choices=("cmc", "coordinate"),
+                    help="OpenSim's FX..MZ: CMC's point/torque actuators or coordinate actuators")
+    co.add_argument("--repeat", type=int, default=5, help="timing repetitions of ours")
+    co.set_defaults(func=lambda a: __import__(
+        "gait_support.compare_opensim", fromlist=["main_compare"]).main_compare(a))
     return p
 
 

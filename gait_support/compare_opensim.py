@@ -46,26 +46,26 @@ def load_model(trial: Trial):
 
 def trial_states(trial: Trial, model=None, kinematics: str = "cmc", ik_path: Path | None = None,
                  cutoff_hz: float = 6.0):
-    """GaitStates at Actuation_force.sto's times: q, q̇, q̈ (see the module docstring), CMC's
-    muscle and actuator forces, the measured GRF per foot (force, COP, free torque; z-up)."""
+    """(model, GaitStates, how q̇/q̈ were obtained) at Actuation_force.sto's times: q, q̇, q̈ (see
+    the module docstring), CMC's muscle and actuator forces, the measured GRF per foot (force,
+    COP, free torque; z-up). "cmc" goes through :func:`gait_support.opensim_import.import_trial`
+    (the ``import-opensim`` path) with CMC's Kinematics_q/u/dudt, whose rows are the force rows."""
     from .opensim_data import read_actuation, read_external_loads, read_kinematics
     from .state import GaitState
+    if kinematics == "cmc":
+        from .opensim_import import import_trial
+        m2, states = import_trial(trial.model, trial.kinematics_q, forces=trial.actuation,
+                                  grf=trial.grf_xml, speeds=trial.kinematics_u,
+                                  accelerations=trial.kinematics_dudt, start=trial.t0,
+                                  end=trial.t1)
+        model = model or m2
+        return model, states, "CMC Kinematics_q/u/dudt (files; q̈ = Kinematics_dudt)"
+    if kinematics != "ik":
+        raise ValueError(f"kinematics: {kinematics!r} is not 'cmc' or 'ik'")
     model = model or load_model(trial)
     act = read_actuation(trial.actuation, model)
-    if kinematics == "cmc":
-        full = read_kinematics(trial.kinematics_q, model, speeds=trial.kinematics_u,
-                               accelerations=trial.kinematics_dudt)
-        idx = [int(np.argmin(np.abs(full.times - t))) for t in act.times]
-        if np.max(np.abs(full.times[idx] - act.times)) < 1e-9:  # the files' own rows, exactly
-            kin = type(full)(act.times, full.names, full.q[idx], full.qd[idx], full.qdd[idx],
-                             full.source, full.method)
-        else:
-            kin = full.at(act.times)
-    elif kinematics == "ik":
-        ik = Path(ik_path) if ik_path else Path(trial.grf_xml).parent / "subject01_walk1_ik.mot"
-        kin = read_kinematics(ik, model, cutoff_hz=cutoff_hz).at(act.times)
-    else:
-        raise ValueError(f"kinematics: {kinematics!r} is not 'cmc' or 'ik'")
+    ik = Path(ik_path) if ik_path else Path(trial.grf_xml).parent / "subject01_walk1_ik.mot"
+    kin = read_kinematics(ik, model, cutoff_hz=cutoff_hz).at(act.times)
     loads = read_external_loads(trial.grf_xml).at(act.times)
     r, l = loads.foot("r"), loads.foot("l")
     out = []
@@ -79,7 +79,7 @@ def trial_states(trial: Trial, model=None, kinematics: str = "cmc", ik_path: Pat
             foot_cops=np.array([r.point[i], l.point[i]]),
             foot_torques=np.array([r.torque[i], l.torque[i]]),
             model=model.name, body_weight=model.body_weight))
-    return model, out, kin.method
+    return model, out, f"IK {ik.name}, {kin.method}"
 
 
 def decompose(model, states, contact_model: str = "rolling", threshold_n: float = 15.0,
@@ -268,3 +268,82 @@ def plot(c: Comparison, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+# --------------------------------------------------------------------------------------------
+# The command: gait-support compare-opensim
+# --------------------------------------------------------------------------------------------
+def run_comparison(trial: Trial | None = None, output: Path | None = None, *,
+                   kinematics: str = "cmc", iaa_dir: Path | None = None, repeat: int = 5,
+                   frames: str = "actuation", friction_coefficient: float = 0.5,
+                   contact_radius: float = 0.01, residuals: str = "cmc", threshold_n: float = 15.0,
+                   quiet: bool = False) -> dict:
+    """OpenSim IAA (run now in ``output``/opensim, or read from ``iaa_dir``) and ours on the same
+    trial; the table printed, ``compare_opensim.csv``, ``compare_opensim.png`` and ``.json`` in
+    ``output``. Returns the summary (per group RMS/correlation, closure, CPU per frame, ratio)."""
+    import json
+    from .opensim_iaa import read_results, run_iaa
+    trial = trial or Trial.subject01()
+    miss = trial.missing()
+    if miss:
+        from .errors import InputError
+        raise InputError(f"OpenSim trial files missing: {', '.join(miss[:3])}")
+    output = Path(output) if output else Path("out/compare_opensim")
+    output.mkdir(parents=True, exist_ok=True)
+    if iaa_dir:
+        iaa = read_results(Path(iaa_dir), grf_xml=trial.grf_xml)
+    else:
+        iaa = run_iaa(trial, output / "opensim", threshold=threshold_n,
+                      friction_coefficient=friction_coefficient, contact_radius=contact_radius,
+                      residuals=residuals, frames=frames)
+    model, states, method = trial_states(trial, kinematics=kinematics)
+    results, cpu_ours = decompose(model, states, "rolling", threshold_n, repeat=repeat)
+    c = compare(results, iaa, model)
+    table = format_table(c)
+    write_csv(c, output / "compare_opensim.csv")
+    plot(c, output / "compare_opensim.png")
+    summary = {
+        "trial": trial.name, "model": str(trial.model), "frames_ours": len(states),
+        "frames_opensim": iaa.frames, "kinematics": f"{kinematics}: {method}",
+        "opensim_settings": {k: v for k, v in iaa.settings.items() if k != "setup"},
+        "opensim_cpu_s_per_frame": iaa.cpu_per_frame if not iaa_dir else None,
+        "ours_cpu_s_per_frame": cpu_ours,
+        "ratio": (iaa.cpu_per_frame / cpu_ours) if not iaa_dir else None,
+        "spin_on_fraction": c.spin_on_fraction,
+        "closure_rms_bw": {k: v / c.body_weight for k, v in c.closure.items()},
+        "groups": {r.group: {"rms_n": r.rms_n, "rms_bw": r.rms_bw, "corr": r.corr,
+                             "peak_ours_n": r.peak_ours_n, "peak_opensim_n": r.peak_osim_n,
+                             "big": bool(r.big)} for r in c.rows},
+        "notes": c.notes,
+    }
+    (output / "compare_opensim.json").write_text(json.dumps(summary, indent=2, default=float))
+    if not quiet:
+        print(f"{trial.name}: {len(states)} frames, kinematics {kinematics} ({method}); OpenSim "
+              f"IAA {iaa.frames} frames" + (f", {1e3 * iaa.cpu_per_frame:.1f} ms CPU/frame"
+                                            if not iaa_dir else " (read from " + str(iaa_dir) + ")"))
+        print(f"ours (rolling, {threshold_n:g} N): {1e6 * cpu_ours:.0f} µs CPU/frame"
+              + (f"; OpenSim / ours = {summary['ratio']:.0f}x" if summary["ratio"] else ""))
+        print(f"OpenSim's no-spin constraint on in {100 * c.spin_on_fraction:.0f} % of the "
+              "right foot's frames")
+        print(table)
+        for n in c.notes:
+            print("note:", n)
+        print(f"{output / 'compare_opensim.csv'}, {output / 'compare_opensim.png'}, "
+              f"{output / 'compare_opensim.json'} written")
+    return summary
+
+
+def main_compare(a) -> int:
+    """``gait-support compare-opensim`` (see :func:`run_comparison`)."""
+    from .errors import InputError
+    from .opensim_iaa import opensim_available
+    trial = Trial.subject01(Path(a.data) if a.data else None)
+    if not a.iaa_dir:
+        ok, why = opensim_available()
+        if not ok:
+            raise InputError(f"OpenSim is needed to run InducedAccelerations: {why} "
+                             "(or give --iaa-dir with an earlier run's results)")
+    run_comparison(trial, Path(a.output), kinematics=a.kinematics, iaa_dir=a.iaa_dir,
+                   repeat=a.repeat, frames=a.frames, friction_coefficient=a.friction_coefficient,
+                   contact_radius=a.contact_radius, residuals=a.residuals)
+    return 0
