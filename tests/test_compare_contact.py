@@ -1,0 +1,107 @@
+"""compare-contact: one trial decomposed with the points, rolling and weld contact models.
+
+- split_foot_load reproduces a foot's force and its COP with non-negative point forces;
+- on a synthetic walk bag (tests/walk.py; shapes and events, not dynamics) the command writes its
+  table, CSV and figure, finds all three stance phases, and "weld" equals "points" for every
+  contributor without velocity terms while a hindfoot has three or more non-collinear loaded
+  points (holding three points of a rigid body still is a weld), but not "rolling";
+- on the OpenSim trial (shared data; no OpenSim needed) the three models close on the measured
+  GRF and the rolling model's total differs little from the points' while its split differs a lot.
+"""
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from gait_support import bag  # noqa: E402
+from gait_support.cli import main as cli_main  # noqa: E402
+from gait_support.compare_contact import (MODELS, PHASES, compare, decompose_all,  # noqa: E402
+                                          group_series, phase_labels, run, split_foot_load)
+from gait_support.default_model import build_default_model  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared/data/opensim_gait2354"
+
+
+def test_split_reproduces_force_and_cop():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        P = np.column_stack([rng.uniform(-0.05, 0.25, 5), rng.uniform(-0.05, 0.05, 5),
+                             rng.uniform(0.0, 0.004, 5)])
+        w = rng.dirichlet(np.ones(5))
+        cop = w @ P
+        F = np.array([rng.normal(0, 50), rng.normal(0, 20), rng.uniform(50, 800)])
+        f = split_foot_load(P, F, cop)
+        assert np.all(f[:, 2] >= -1e-9)
+        assert np.allclose(f.sum(axis=0), F, atol=1e-9)
+        c = (f[:, 2] @ P[:, :2]) / f[:, 2].sum()
+        assert np.allclose(c, cop[:2], atol=1e-3)
+    # points off the ground take nothing; no load, no split
+    P = np.array([[0, 0, 0.0], [0.2, 0, 0.0], [0.1, 0.05, 0.08]])
+    f = split_foot_load(P, np.array([0, 0, 500.0]), np.array([0.1, 0, 0]))
+    assert f[2, 2] == 0 and f[:, 2].sum() == pytest.approx(500)
+    assert not split_foot_load(P, np.zeros(3), np.zeros(3)).any()
+
+
+@pytest.fixture(scope="module")
+def walk_bag(tmp_path_factory):
+    from walk import walk_states
+    m = build_default_model()
+    p = tmp_path_factory.mktemp("walk") / "walk.mcap"
+    bag.write_states(p, walk_states(m, duration=1.2))
+    return m, p
+
+
+def test_command_on_a_walk(walk_bag, tmp_path, capsys):
+    m, p = walk_bag
+    assert cli_main(["compare-contact", str(p), "-o", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "mean rolling" in out and "RMS weld-pts" in out
+    csv_path, png = tmp_path / "walk_contact.csv", tmp_path / "walk_contact.png"
+    assert png.stat().st_size > 20_000
+    rows = list(csv.DictReader(open(csv_path)))
+    assert {r["contact_model"] for r in rows} == set(MODELS)
+    assert {r["phase"] for r in rows} == {"all", *PHASES}
+    assert {"GAS", "SOL", "GRAVITY", "INERTIAL", "SUM"} <= {r["group"] for r in rows}
+
+
+def test_weld_is_points_on_a_flat_hindfoot(walk_bag):
+    m, p = walk_bag
+    states = list(bag.read_states(p))
+    results, states = decompose_all(m, states)
+    labels = phase_labels(m, states)
+    assert set(labels) >= set(PHASES)
+    lay = results["points"][0].layout
+    novel = np.array([k not in ("velocity", "inertial") for k in lay.kinds])
+    hind = {c.name for c in m.contacts if c.body == "calcn_r"}
+    thr = 0.01 * m.body_weight
+    same = diff = 0
+    for st, a, w, r in zip(states, results["points"], results["weld"], results["rolling"]):
+        loaded = {n for n, f in zip(st.contact_names, st.contact_forces) if f[2] > thr}
+        if len(loaded & hind) >= 3:
+            assert np.allclose(a.fz_right[novel], w.fz_right[novel], atol=1e-6)
+            same += 1
+            diff += np.abs(a.fz_right[novel] - r.fz_right[novel]).max() > 1.0
+    assert same > 10 and diff > 0.8 * same
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (DATA / "reference_cmc").is_dir(),
+                    reason=f"shared OpenSim data not found at {DATA}")
+def test_opensim_trial(tmp_path):
+    r = run(str(DATA), tmp_path, quiet=True)
+    bw = r["body_weight"]
+    assert r["frames"] == 54 and r["counts"]["mid"] > 10 and r["counts"]["late"] > 10
+    for cm in MODELS:
+        assert r["closure_max_n"][cm] < 0.03 * bw
+    s = {cm: group_series(res) for cm, res in r["results"].items()}
+    assert np.sqrt(np.mean((s["rolling"]["SUM"] - s["points"]["SUM"]) ** 2)) < 0.02 * bw
+    # the split differs: rolling lets the foot roll about the COP, gravity's share collapses
+    assert s["points"]["GRAVITY"].mean() > 3 * s["rolling"]["GRAVITY"].mean()
+    rows = {(x.phase, x.group): x for x in r["rows"]}
+    assert rows[("all", "GAS")].rms_vs_points["rolling"] > 0.1 * bw
