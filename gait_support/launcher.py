@@ -28,11 +28,22 @@ class RunResult:
 
 
 def count_states(bag_path) -> int:
+    """The number of /gait_support/state messages that can be read (a truncated bag: those of its
+    complete chunks); InputError for a file that is no MCAP or a state topic of another type."""
     from . import bag
-    from .topics import STATE
+    from .messages import normalize_type
+    from .topics import GAIT_STATE, STATE
+    want = normalize_type(GAIT_STATE)
     n = 0
-    for _ in bag.BagReader(bag_path).raw_messages([STATE]):
-        n += 1
+    try:
+        with bag.BagReader(bag_path) as r:
+            for m in r.raw_messages([STATE]):
+                if m.msgtype != want:
+                    raise InputError(f"{bag_path}: {STATE} holds {m.msgtype or 'no schema'}, "
+                                     f"not {want}")
+                n += 1
+    except bag.BagError as e:
+        raise InputError(str(e)) from None
     return n
 
 
@@ -57,7 +68,12 @@ def _cmd(module: str, params: dict) -> list[str]:
 
 def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_connect="",
               contact_model="points", domain_id=None, loop=False, timeout_s=None,
-              quiet=False) -> RunResult:
+              quiet=False, drain_s=10.0) -> RunResult:
+    """Run the graph on a bag; returns when every node has exited.
+
+    ``drain_s``: once the replay has exited, the others get this long to finish by themselves
+    (they stop after handling every state); then they are stopped with SIGINT (their files are
+    closed and indexed) — so a node that lost states does not keep the run waiting."""
     bag_path, out_dir = Path(bag_path), Path(out_dir)
     if not bag_path.is_file():
         raise InputError(f"{bag_path}: no such bag")
@@ -98,6 +114,7 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                                              start_new_session=True)
         limit = timeout_s if timeout_s is not None else 60.0 + 3.0 * n / 100.0 / max(rate, 0.05)
         t0 = time.monotonic()
+        replay_done = None
         while running and not stopping["flag"]:
             for name, p in list(running.items()):
                 if p.poll() is not None:
@@ -105,6 +122,12 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                     del running[name]
                     if p.returncode != 0:  # one failed: stop the others
                         stopping["flag"] = True
+                    elif name == "replay":
+                        replay_done = time.monotonic()
+            if replay_done is not None and running and time.monotonic() - replay_done > drain_s:
+                print(f"gait-support run: {', '.join(running)} still running {drain_s:g} s after "
+                      "the replay ended (states lost or rejected?); stopping", file=sys.stderr)
+                stopping["flag"] = True
             if not loop and time.monotonic() - t0 > limit:
                 print(f"gait-support run: still running after {limit:.0f} s; stopping",
                       file=sys.stderr)
@@ -117,6 +140,8 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
             if p is None:
                 continue
             if p.poll() is None:
+                if name == "logger":
+                    time.sleep(0.5)  # let it take what the others sent last
                 p.send_signal(signal.SIGINT)
             try:
                 codes[name] = p.wait(timeout=10)

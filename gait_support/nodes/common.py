@@ -93,6 +93,21 @@ def make_executor(kind: str = "single"):
     return SingleThreadedExecutor()
 
 
+def _prog(args) -> str:
+    name = os.path.basename(args[0]) if args else "node"
+    if name.endswith(".py"):  # python -m gait_support.nodes.replay: argv[0] is the file
+        name = "gait-support-" + name[:-3]
+    return name
+
+
+def _user_errors() -> tuple:
+    """The exceptions that mean bad input (a file, a parameter), not a bug in the node."""
+    from ..bag import BagError
+    from ..errors import InputError
+
+    return (InputError, BagError, FileNotFoundError, IsADirectoryError, PermissionError)
+
+
 def run_node(node_factory: Callable[[list], object], args: Sequence[str] | None = None, *,
              executor: str | None = None, spin_slice_s: float = SPIN_SLICE_S) -> int:
     """Initialize rclpy, build the node, spin until a signal or ``node.finished``, shut down.
@@ -101,7 +116,9 @@ def run_node(node_factory: Callable[[list], object], args: Sequence[str] | None 
     name, and returns an rclpy Node. ``args``: the full command line (default ``sys.argv``).
     ``executor``: "single" (default) or "events" (env ``GAIT_SUPPORT_EXECUTOR`` otherwise).
     Returns the exit code: 0 after a signal or a clean finish, ``node.exit_code`` if the node set
-    one, 1 if building or spinning the node raised, 2 if rclpy could not start.
+    one, 2 if rclpy could not start or building the node met bad input (an InputError or BagError,
+    a missing file, ``SystemExit("message")``: one line on stderr, no traceback), 1 if building or
+    spinning the node raised anything else (traceback).
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -118,11 +135,19 @@ def run_node(node_factory: Callable[[list], object], args: Sequence[str] | None 
         try:
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         except Exception as e:
-            print(f"{os.path.basename(args[0]) if args else 'node'}: cannot start ROS 2: {e}",
-                  file=sys.stderr)
+            print(f"{_prog(args)}: cannot start ROS 2: {e}", file=sys.stderr)
             return 2
         try:
-            node = node_factory(remove_ros_args(args)[1:])
+            try:
+                node = node_factory(remove_ros_args(args)[1:])
+            except SystemExit as e:  # the node's own one-line refusal (a parameter, a file)
+                if e.code is None or isinstance(e.code, int):
+                    return int(e.code or 0)
+                print(e.code, file=sys.stderr)
+                return 2
+            except _user_errors() as e:  # bad input: one line naming the file, no traceback
+                print(f"{_prog(args)}: {e}", file=sys.stderr)
+                return 2
             if flag.is_set():
                 return 0
             ex = make_executor(kind)

@@ -10,13 +10,23 @@ Publishes   /gait_support/layout  (SupportLayout, latched: the contributors, onc
 Parameters (config/decomposition.yaml): model ("default" or an .osim path), contact_model
 (points | rolling | weld), threshold_bw, regularization, publish_groups.
 
-A bad state is dropped with a reason (rate-limited log, status topic) and the node goes on; the
-first frame after a dropped or missed state is flagged STATUS_AFTER_GAP.
+A bad state (lengths that disagree with the names, NaN/inf, unknown names, a state of another
+model, a trial time that does not increase, arrays over 10 000 values) is dropped with a reason —
+each kind of problem logged at once, then at most every 2 s — counted in DecompositionStatus
+(states_rejected, last_error; published on every rejection) and the node goes on with the next
+state; an unexpected error on a state is handled the same way (traceback logged once). The first
+frame after a dropped or missed state is flagged STATUS_AFTER_GAP. Missed states are found from
+the DDS publication sequence number of each publisher (a jump; or a first state numbered above 1:
+this node started or was restarted mid-stream) and from holes in trial time; each is one ``gaps``.
+stop_after counts the states handled (published + rejected).
 """
 from __future__ import annotations
 
+import os
+import re
 import sys
 import time
+import traceback
 
 from .. import topics as T
 from .common import qos_profile, run_node
@@ -42,6 +52,9 @@ def _node_class():
                             layout_to_fields, state_from_msg)
     from ..model import load_model
 
+    STATUS_OK = SupportContributions.STATUS_OK
+    STATUS_AFTER_GAP = SupportContributions.STATUS_AFTER_GAP
+
     class DecompositionNode(Node):
         def __init__(self):
             super().__init__("gait_support_decomposition")
@@ -52,7 +65,7 @@ def _node_class():
             self.threshold_bw = float(p("threshold_bw", 0.01).value)
             self.regularization = float(p("regularization", 0.0).value)
             self.publish_groups = bool(p("publish_groups", True).value)
-            self.stop_after = int(p("stop_after", 0).value)  # exit after this many frames (0: never)
+            self.stop_after = int(p("stop_after", 0).value)  # exit after this many states (0: never)
             model = load_model(self.model_spec, self.actuators or None)
             self.dec = Decomposer(model, threshold_bw=self.threshold_bw,
                                   regularization=self.regularization,
@@ -74,6 +87,15 @@ def _node_class():
             self._last_t = None
             self._dt = None
             self._gap = False
+            self._seq_gap = False
+            self._seq = {}  # publisher gid -> last publication sequence number
+            self.missed = 0  # states known (by sequence number) never to have arrived
+            self._reasons = set()  # kinds of rejection already logged
+            self._internal_logged = False
+            self.model_name = model.name
+            spec = str(self.model_spec)
+            self._model_names = {model.name, spec, os.path.basename(spec),
+                                 os.path.splitext(os.path.basename(spec))[0]}
             self._msg = SupportContributions()
             self.create_timer(1.0, self.publish_status)
             self.get_logger().info(
@@ -114,26 +136,84 @@ def _node_class():
                 self._group_pubs["measured"].publish(msg)
 
         # -- states ----------------------------------------------------------------------------
-        def on_state(self, msg):
+        def _check_sequence(self, info) -> None:
+            """Missed states from the DDS publication sequence number of each publisher.
+
+            A publisher's first sample is 1: a state with a higher number from a publisher not
+            seen before means this node joined (or was restarted) mid-stream; a jump means
+            samples were lost. Either marks a gap. A new publisher from sequence 1 is a new stream.
+            """
+            if not info:
+                return
+            seq = info.get("publication_sequence_number")
+            gid = info.get("publisher_gid")
+            if seq is None or not gid:
+                return
+            key = bytes(gid.get("data", b""))
+            seq = int(seq)
+            last = self._seq.get(key)
+            if last is None:
+                if seq > 1:
+                    self._missed_gap(seq - 1, f"joined the stream at its state {seq}")
+                elif self._seq or self._last_t is not None:
+                    self.get_logger().info("a new publisher starts from its first state: "
+                                           "new stream")
+                    self._new_stream()
+                if len(self._seq) > 64:
+                    self._seq.clear()
+            elif seq > last + 1:
+                self._missed_gap(seq - last - 1, f"states {last + 1}..{seq - 1} never arrived")
+            elif seq <= last:
+                self._new_stream()
+            self._seq[key] = seq
+
+        def _missed_gap(self, n: int, why: str) -> None:
+            self.missed += n
+            self.gaps += 1
+            self._gap = True
+            self._seq_gap = True
+            self.get_logger().warning(f"gap: {why} ({n} missed); the next frame is flagged "
+                                      "STATUS_AFTER_GAP", throttle_duration_sec=2.0)
+
+        def _new_stream(self) -> None:
+            self.dec.events.reset()
+            self._last_t, self._dt = None, None
+
+        def _check_model(self, st) -> None:
+            if st.model and st.model not in self._model_names:
+                raise InputError(f"model: the state is for {st.model!r}, this node decomposes "
+                                 f"{self.model_name!r}")
+
+        def on_state(self, msg, info):
             self.received += 1
+            self._seq_gap = False
             try:
-                st = state_from_msg(msg)
+                self._check_sequence(info)
+                st = state_from_msg(msg).validate()
+                self._check_model(st)
                 t = st.time
                 if self._last_t is not None:
                     if t < self._last_t - 1.0:  # a new stream (replay restarted): start afresh
                         self.get_logger().info(f"trial time went back to {t:.3f} s: new stream")
-                        self.dec.events.reset()
-                        self._last_t, self._dt = None, None
+                        self._new_stream()
                     elif t <= self._last_t:
                         raise InputError(f"trial_time: {t:.6f} s does not increase "
                                          f"(previous {self._last_t:.6f} s)")
-                if self._last_t is not None and self._dt and t - self._last_t > 1.5 * self._dt:
+                if (not self._gap and self._last_t is not None and self._dt
+                        and t - self._last_t > 1.5 * self._dt):
+                    self.gaps += 1  # a hole in trial time that no rejection or sequence explains
                     self._gap = True
-                    self.gaps += 1
-                status = 1 if self._gap else 0
+                status = STATUS_AFTER_GAP if self._gap else STATUS_OK
                 res = self.dec.decompose(st, status=status)
             except (InputError, ValueError) as e:
                 self._reject(str(e))
+                return
+            except Exception as e:  # noqa: BLE001 - a state must never stop the node
+                if not self._internal_logged:
+                    self.get_logger().error("unexpected error on a state (dropped; the node goes "
+                                            f"on):\n{traceback.format_exc()}")
+                    self._internal_logged = True
+                self._reject(f"internal error: {type(e).__name__}: {e}")
                 return
             if self._last_t is not None:
                 self._dt = t - self._last_t if self._dt is None else min(self._dt, t - self._last_t)
@@ -150,21 +230,30 @@ def _node_class():
             self.published += 1
             if self._group_index:
                 self._publish_groups(res)
-            if self.stop_after and self.published >= self.stop_after:
+            self._maybe_finish()
+
+        def _maybe_finish(self):
+            # stop_after counts every state handled, published or rejected
+            if self.stop_after and self.published + self.rejected >= self.stop_after:
                 self.finished = True
 
         def _reject(self, why: str):
             self.rejected += 1
             self._gap = True
-            self.last_error = why
+            self.last_error = why[:500]
+            key = re.sub(r"\[.*\]|'.*'|-?\d+(\.\d+)?(e-?\d+)?", "#", why)[:120]  # kind of problem
             now = time.monotonic()
-            if now - self._last_log > 2.0:  # rate-limited
+            first = key not in self._reasons
+            if first and len(self._reasons) < 64:
+                self._reasons.add(key)
+            if first or now - self._last_log > 2.0:  # each kind of problem once, then rate-limited
                 extra = f" (and {self._suppressed} more since)" if self._suppressed else ""
-                self.get_logger().warning(f"state rejected: {why}{extra}")
+                self.get_logger().warning(f"state rejected: {why[:500]}{extra}")
                 self._last_log, self._suppressed = now, 0
             else:
                 self._suppressed += 1
             self.publish_status()
+            self._maybe_finish()
 
         def publish_status(self):
             m = DecompositionStatus()
@@ -176,7 +265,8 @@ def _node_class():
 
         def on_shutdown(self):
             self.get_logger().info(f"{self.received} states received, {self.published} frames "
-                                   f"published, {self.rejected} rejected, {self.gaps} gaps")
+                                   f"published, {self.rejected} rejected, {self.gaps} gaps, "
+                                   f"{self.missed} states missed")
 
     return DecompositionNode
 

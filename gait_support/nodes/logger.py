@@ -5,8 +5,12 @@ Subscribes (raw CDR) to each topic in ``topics`` (default: state, layout, suppor
 
 Parameters (config/logger.yaml): output (MCAP path), topics, rrd (path, "" for none),
 rerun_connect (a viewer's gRPC URL such as rerun+http://127.0.0.1:9876/proxy, "" for none),
-chunk_size (bytes: at most this much is lost on kill -9), stop_after (exit once this many support
-messages are recorded; 0: run until a signal), model ('default' or an .osim: the skeleton of the
+chunk_size and flush_interval (s; a chunk is closed and handed to the OS once it holds
+chunk_size bytes of messages or has been open flush_interval s: a kill -9 loses at most the
+chunk in progress, i.e. the messages of the last flush_interval (+0.25) s and never more than chunk_size
+bytes; the default 512 KiB and 1 s lose ~0.1 s at 1 kHz), stop_after (exit once this many states
+and as many support messages are recorded, less the states the decomposition rejected as its
+status reports them; 0: run until a signal), model ('default' or an .osim: the skeleton of the
 Rerun 3D view), rerun_state_rate (Hz of wall time at most for the 3D view: only those states are
 decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun plots; 0: every frame).
 
@@ -45,7 +49,13 @@ def _node_class():
             self.state_rate = float(p("rerun_state_rate", 50.0).value)
             plot_rate = float(p("rerun_plot_rate", 0.0).value)
             os.makedirs(os.path.dirname(os.path.abspath(self.output)), exist_ok=True)
-            self.writer = bag.BagWriter(self.output, chunk_size=chunk)
+            flush_s = float(p("flush_interval", 1.0).value)
+            self.writer = bag.BagWriter(self.output, chunk_size=chunk,
+                                        max_chunk_duration_s=flush_s if flush_s > 0 else None)
+            self._flushed_count = 0
+            if flush_s > 0:  # also when no message comes: the last chunk must not stay open
+                self.create_timer(min(flush_s, 0.25), self._flush_idle)
+                self._flush_s, self._last_flush = flush_s, time.monotonic()
             self.counts = {t: 0 for t in self.topics}
             self.rerun = None
             if self.rrd or self.connect:
@@ -77,6 +87,8 @@ def _node_class():
             self.layouts = {}
             # stop_after counts the per-state streams: each must have every message
             self._streams = [t for t in (T.STATE, T.SUPPORT) if t in self.topics]
+            self._status_cls = ros_class(T.DECOMPOSITION_STATUS)
+            self._rejected = 0  # states the decomposition rejected (no support message for them)
             self.get_logger().info(f"recording {', '.join(self.topics)} to {self.output}"
                                    + (f", Rerun to {self.rrd or ''} {self.connect or ''}"
                                       if self.rerun else ""))
@@ -94,10 +106,26 @@ def _node_class():
                 self.counts[topic] += 1
                 if self.rerun is not None and topic in (T.LAYOUT, T.SUPPORT, T.STATE):
                     self._to_rerun(topic, data)
-                if self.stop_after and topic in self._streams and all(
-                        self.counts[t] >= self.stop_after for t in self._streams):
-                    self.finished = True
+                if self.stop_after:
+                    if topic == T.STATUS:
+                        self._note_status(data)
+                    if topic in self._streams or topic == T.STATUS:
+                        self._check_done()
             return cb
+
+        def _note_status(self, data):
+            """The decomposition's rejected-state count: those states have no support message."""
+            try:
+                m = deserialize_message(bytes(data), self._status_cls)
+                self._rejected = max(self._rejected, int(m.states_rejected))
+            except Exception:  # noqa: BLE001 - a bad status message must not stop the recording
+                pass
+
+        def _check_done(self):
+            n = self.stop_after
+            if all(self.counts[t] + (self._rejected if t == T.SUPPORT else 0) >= n
+                   for t in self._streams):
+                self.finished = True
 
         def _state_to_rerun(self, data):
             """Decimated by wall time before decoding: only these states cost anything."""
@@ -134,6 +162,15 @@ def _node_class():
                 self.rerun.add_frame(contributions_from_msg(msg, lay))
             except Exception as e:  # a bad message must not stop the recording
                 self.get_logger().warning(f"rerun: {topic}: {e}", throttle_duration_sec=2.0)
+
+        def _flush_idle(self):
+            now = time.monotonic()
+            n = self.writer.message_count
+            if n == self._flushed_count:
+                self._last_flush = now
+            elif now - self._last_flush >= self._flush_s:
+                self.writer.flush()
+                self._flushed_count, self._last_flush = n, now
 
         def on_shutdown(self):
             self.writer.close()

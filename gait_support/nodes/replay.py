@@ -12,6 +12,7 @@ Each loop adds the bag's duration to trial_time, so time keeps increasing across
 """
 from __future__ import annotations
 
+import logging
 import sys
 import time
 
@@ -19,12 +20,61 @@ from .. import topics as T
 from .common import qos_profile, run_node
 
 
+def _one_line(e) -> str:
+    return " ".join(str(e).split())[:300]
+
+
+def load_states(path):
+    """(GaitStates, ReadReport) of the /gait_support/state messages of a bag.
+
+    Every recoverable message of a truncated or partly corrupt bag is returned (the report says
+    what was lost). A file that is not an MCAP, a topic of another type or a message that does not
+    decode raises :class:`gait_support.bag.BagError` (an InputError: one line naming the file).
+    """
+    from .. import bag
+    from ..messages import normalize_type, state_from_msg
+
+    want = normalize_type(T.GAIT_STATE)
+    states = []
+    with bag.BagReader(path) as r:
+        msgs = r.raw_messages([T.STATE])
+        i = 0
+        while True:
+            try:
+                m = next(msgs, None)
+            except bag.BagError:
+                raise
+            except Exception as e:  # noqa: BLE001 - a corrupt record outside the chunks
+                raise bag.BagError(f"{path}: corrupt record after {i} states: "
+                                   f"{type(e).__name__}: {_one_line(e)}") from None
+            if m is None:
+                break
+            if m.msgtype != want:
+                raise bag.BagError(f"{path}: {T.STATE} holds {m.msgtype or 'messages without a schema'}"
+                                   f", not {want}")
+            try:
+                states.append(state_from_msg(r.decode(m)))
+            except bag.BagError:
+                raise
+            except Exception as e:  # noqa: BLE001 - a malformed message or schema
+                raise bag.BagError(f"{path}: {T.STATE} message {i} (log time {m.log_time_ns} ns) "
+                                   f"is not a readable GaitState: {type(e).__name__}: "
+                                   f"{_one_line(e)}") from None
+            i += 1
+        if not states:
+            topics = sorted({c.topic for c in r.channels.values()})
+            raise bag.BagError(f"{path}: no {T.STATE} messages"
+                               + (f" (topics: {', '.join(topics)})" if topics else
+                                  " (no topics)") + (f"; {r.report}" if not r.report.complete
+                                                     else ""))
+        return states, r.report
+
+
 def _node_class():
     from rclpy.node import Node
 
     from gait_support_msgs.msg import GaitState
 
-    from .. import bag
     from ..messages import fill_ros_msg, state_to_fields
 
     class ReplayNode(Node):
@@ -43,7 +93,13 @@ def _node_class():
             self.linger = float(p("linger", 1.0).value)
             if not self.bag:
                 raise SystemExit("replay: parameter 'bag' is required (an MCAP of GaitState)")
-            states = [s for s in bag.read_states(self.bag)
+            # what the bag module would warn about goes into this node's own log and errors
+            logging.getLogger("gait_support.bag").addHandler(logging.NullHandler())
+            all_states, report = load_states(self.bag)
+            if not report.complete or report.problems:
+                self.get_logger().warning(f"{report}: replaying the {len(all_states)} states "
+                                          "that could be read")
+            states = [s for s in all_states
                       if s.time >= self.start and (self.end < 0 or s.time <= self.end)]
             if not states:
                 raise SystemExit(f"replay: {self.bag}: no gait states in "
@@ -113,6 +169,9 @@ def _node_class():
                     self.loops += 1
                 if self.rate <= 0 and self.sent % 50 == 0:
                     return  # let the executor breathe
+
+        def on_shutdown(self):
+            self.get_logger().info(f"{self.sent} states published")
 
     return ReplayNode
 

@@ -1,0 +1,122 @@
+"""Bad gait states never stop the decomposition node (across processes, over loopback DDS).
+
+A test client (tests/ros_scripts/bad_states_client.py) sends the synthetic walk with a bad state
+of every kind in between — lengths that disagree with the names, NaN, inf, unknown coordinate
+and muscle names, a repeated and a backwards trial time, 200 000-value arrays, 20 000 names,
+another model, a negative body weight, no contact, repeated names, NaN time, a NaN contact
+force — and a burst of 20 bad states. Every good state gets its contribution; every bad one is
+counted on /gait_support/status; the node is still running; the frame after a bad one is flagged
+STATUS_AFTER_GAP; each kind of problem is logged, a burst once.
+"""
+import json
+import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from graph_helpers import Graph
+
+pytestmark = [pytest.mark.ros]
+
+SCRIPTS = Path(__file__).resolve().parent / "ros_scripts"
+
+
+@pytest.fixture
+def graph(child_env, tmp_path):
+    g = Graph(child_env, tmp_path / "logs")
+    yield g
+    g.close()
+
+
+def test_bad_states_are_dropped_counted_and_the_node_goes_on(graph, child_env, tmp_path):
+    dec = graph.start("decomposition")
+    out = tmp_path / "client.json"
+    client = subprocess.run([sys.executable, str(SCRIPTS / "bad_states_client.py"), str(out), "60"],
+                            env=child_env, capture_output=True, text=True, timeout=180)
+    assert client.returncode == 0, client.stdout + client.stderr + graph.log("decomposition")
+    r = json.loads(out.read_text())
+    plan, support, status = r["plan"], r["support"], r["status"]
+    goods = [t for k, t in plan if k == "good"]
+    bads = [k for k, _ in plan if k != "good"]
+    assert len(bads) == len(r["kinds"]) + 20
+
+    # every good state: exactly one contribution, in order; nothing for a bad one
+    assert [t for t, _ in support] == goods
+    # the frame after a bad state is flagged, the others are not
+    after_bad = set()
+    for (k0, _), (k1, t1) in zip(plan, plan[1:]):
+        if k0 != "good" and k1 == "good":
+            after_bad.add(t1)
+    for t, s in support:
+        assert s == (1 if t in after_bad else 0), (t, s)
+
+    # every bad state counted on the status topic
+    assert status["states_rejected"] == len(bads)
+    assert status["frames_published"] == len(goods)
+    assert status["states_received"] == len(plan)
+    assert status["gaps"] == 0  # rejections are not gaps: no state went missing
+    assert status["last_error"]
+
+    # still alive, then a clean stop
+    assert dec.poll() is None, graph.log("decomposition")
+    assert graph.stop("decomposition") == 0
+    log = graph.log("decomposition")
+    assert "Traceback" not in log and "internal error" not in log, log
+    # each kind of problem named in the log; the burst of 20 logged once or twice, not 20 times
+    for why in ("q: ", "qd: not finite", "muscle_forces: not finite", "coordinate_names: unknown",
+                "muscle_names: unknown", "does not increase", "more than 10000", "model: the state",
+                "body_weight", "both empty", "names repeated", "time: not finite",
+                "contact_forces: not finite"):
+        assert why in log, why
+    assert log.count("state rejected") < len(bads) - 10
+    assert f"{len(goods)} frames published, {len(bads)} rejected" in log
+
+
+def test_a_bag_of_the_wrong_type_or_no_bag_exits_2_with_one_line(child_env, tmp_path):
+    from gait_support import bag, topics as T
+    wrong = tmp_path / "wrong.mcap"
+    with bag.BagWriter(wrong) as w:
+        w.add_topic(T.STATE, "std_msgs/msg/Float64")
+        w.write(T.STATE, {"data": 1.0}, 1)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello, not a bag\n")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(b"\x89MCAP0\r\n" + b"\x01" * 5)
+    for path, what in ((wrong, "holds std_msgs/msg/Float64"), (junk, "not an MCAP file"),
+                       (cut, "no /gait_support/state messages"),
+                       (tmp_path / "missing.mcap", "no such file")):
+        r = subprocess.run([sys.executable, "-m", "gait_support.nodes.replay", "--ros-args",
+                            "-p", f"bag:={path}"], env=child_env, capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 2, (path, r.returncode, r.stderr)
+        assert what in r.stderr and str(path) in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr, r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1, r.stderr
+
+
+def test_a_missing_model_exits_2_with_one_line(child_env, tmp_path):
+    for model in (tmp_path / "none.osim", "no_such_model"):
+        r = subprocess.run([sys.executable, "-m", "gait_support.nodes.decomposition",
+                            "--ros-args", "-p", f"model:={model}"], env=child_env,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, r.stderr
+        assert str(model) in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_cli_run_refuses_a_bad_bag_before_starting_nodes(tmp_path, capsys):
+    from gait_support import bag, cli, topics as T
+    wrong = tmp_path / "wrong.mcap"
+    with bag.BagWriter(wrong) as w:
+        w.add_topic(T.STATE, "std_msgs/msg/Float64")
+        w.write(T.STATE, {"data": 1.0}, 1)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 100)
+    for path in (wrong, junk):
+        assert cli.main(["run", str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert str(path) in err and "Traceback" not in err
+        assert len(err.strip().splitlines()) == 1, err
