@@ -91,6 +91,8 @@ def clean_zombie_shm(before: set[str]) -> list[str]:
 def node_cmd(module: str, params: dict) -> list[str]:
     cmd = [sys.executable, "-m", f"gait_support.nodes.{module}", "--ros-args"]
     for k, v in params.items():
+        if v == "":  # rcl rejects "-p name:=": leave the node's default
+            continue
         if isinstance(v, bool):
             v = "true" if v else "false"
         cmd += ["-p", f"{k}:={v}"]
