@@ -60,7 +60,8 @@ def opensim_available() -> tuple[bool, str]:
     """(True, version) when the ``opensim`` package imports (in a child process), else (False, why)."""
     try:
         r = subprocess.run([sys.executable, "-c", "import opensim; print(opensim.__version__)"],
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=120,
+                           cwd=tempfile.gettempdir())
     except (OSError, subprocess.TimeoutExpired) as e:
         return False, f"opensim import failed: {e}"
     if r.returncode != 0:
