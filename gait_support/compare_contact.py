@@ -351,7 +351,10 @@ def run(trial: str, output: Path | None = None, model_spec: str = "default", foo
     else:
         p = Path(trial)
         if not p.exists():
-            raise FileNotFoundError(f"{trial}: no such file")
+            hint = (" (the bundled simulated walk: make it with `gait-support simulate --output "
+                    "bags/normal_walk.mcap`, or compare the OpenSim trial: `gait-support "
+                    "compare-contact opensim`)") if p.name == "normal_walk.mcap" else ""
+            raise FileNotFoundError(f"{trial}: no such file{hint}")
         from . import bag
         from .model import load_model
         model = load_model(model_spec)
