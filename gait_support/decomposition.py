@@ -204,78 +204,92 @@ class _PointSet:
 # Muscle paths: lengths and moment arms R(q) = −∂l/∂q from the points' Jacobians
 # --------------------------------------------------------------------------------------------
 class MusclePaths:
-    """Lengths and moment arms of all muscles of a model (fixed, conditional and moving points)."""
+    """Lengths and moment arms of all muscles of a model, vectorized over every path point.
+
+    Fixed points move with their body. Moving points (OpenSim MovingPathPoint) are re-placed each
+    frame and add their own ∂p/∂q_c. Conditional points (OpenSim ConditionalPathPoint) take part
+    only while their coordinate is in range: the segments are then rebuilt each frame between
+    consecutive active points of each muscle.
+    """
 
     def __init__(self, model: Model):
         self.model = model
-        pts, seg_a, seg_b, seg_m = [], [], [], []
-        self.simple = []  # muscles with fixed and moving points: vectorized
-        self.complex = []  # muscles with conditional points (the path changes): per-frame Python
+        pts, owner, first = [], [], []
         for i, m in enumerate(model.muscles):
-            if any(p.is_conditional for p in m.points):
-                self.complex.append(i)
-                continue
-            self.simple.append(i)
-            base = len(pts)
+            first.append(len(pts))
             pts.extend(m.points)
-            for k in range(len(m.points) - 1):
-                seg_a.append(base + k)
-                seg_b.append(base + k + 1)
-                seg_m.append(i)
+            owner.extend([i] * len(m.points))
+        self.owner = np.array(owner, dtype=int)  # muscle of each point
+        self.start = np.array(first, dtype=int)[self.owner]  # index of its muscle's first point
         self.points = _PointSet(model, [p.body for p in pts],
                                 [(0.0, 0.0, 0.0) if p.is_moving else p.location for p in pts])
         # moving points: (index, model coordinate, functions, body placement)
         self.moving = [(k, model.coordinate_index[p.coordinate], p.functions,
                         model.bodies[p.body].placement)
                        for k, p in enumerate(pts) if p.is_moving]
-        # the segments each moving point ends (+1) or starts (−1)
-        self.moving_segs = [(np.nonzero(np.array(seg_b, int) == k)[0],
-                             np.nonzero(np.array(seg_a, int) == k)[0]) for k, *_ in self.moving]
-        self.seg_a, self.seg_b = np.array(seg_a, int), np.array(seg_b, int)
-        self.seg_m = np.array(seg_m, int)
-        nm = len(model.muscles)
-        self.incidence = np.zeros((nm, len(seg_a)))
-        self.incidence[self.seg_m, np.arange(len(seg_a))] = 1.0
-        self.joints_used = np.unique(np.concatenate(
-            [self.points.joints_used]
-            + [np.array([model.bodies[p.body].joint_id for i in self.complex
-                         for p in model.muscles[i].points], dtype=int)]))
+        # conditional points: index, coordinate, range
+        cond = [(k, model.coordinate_index[p.coordinate], p.range)
+                for k, p in enumerate(pts) if p.is_conditional]
+        self.cond_idx = np.array([c[0] for c in cond], dtype=int)
+        self.cond_coord = np.array([c[1] for c in cond], dtype=int)
+        self.cond_lo = np.array([c[2][0] for c in cond], float)
+        self.cond_hi = np.array([c[2][1] for c in cond], float)
+        self.nm = len(model.muscles)
+        self._segments(np.ones(len(pts), dtype=bool))  # the fixed structure (all points active)
+        self.joints_used = self.points.joints_used
         self.support = support_matrix(model)
+
+    def _segments(self, active: np.ndarray):
+        """Segments between consecutive active points of each muscle, and the incidence matrix."""
+        idx = np.arange(len(active))
+        marked = np.where(active, idx, -1)
+        prev = np.maximum.accumulate(np.concatenate([[-1], marked[:-1]]))  # last active before k
+        ok = active & (prev >= self.start)
+        self.seg_b = idx[ok]
+        self.seg_a = prev[ok]
+        self.seg_m = self.owner[self.seg_b]
+        self.incidence = np.zeros((self.nm, len(self.seg_b)))
+        self.incidence[self.seg_m, np.arange(len(self.seg_b))] = 1.0
+        self._active = active
+        # per moving point: the segments it ends (+1) and starts (−1)
+        self._moving_segs = [(np.nonzero(self.seg_b == k)[0], np.nonzero(self.seg_a == k)[0])
+                             for k, *_ in self.moving]
 
     def geometry(self, data, rot, trans, J, q: np.ndarray):
         """Lengths (m,), ∂l/∂q_full (m × nv_full) of the points' motion with the skeleton, and
         ∂l/∂q (m × n, model coordinates) of the moving points' own motion along their coordinate."""
-        nm, nv = len(self.model.muscles), self.model.pin_model.nv
-        lengths = np.zeros(nm)
-        dldq = np.zeros((nm, nv))
-        own = np.zeros((nm, self.model.n))
-        if self.simple:
-            ps = self.points
-            local = ps.local
-            if self.moving:
-                local = local.copy()
-                dp = []
-                for k, ic, fs, pl in self.moving:
-                    x = q[ic]
-                    local[k] = pl.act(np.array([f(x, 0) for f in fs], dtype=float))
-                    # ∂p/∂q_c of the point itself: R_joint · R_body · ∂loc/∂q_c
-                    dp.append(rot[ps.joint[k]] @ (pl.rotation @ np.array([f(x, 1) for f in fs],
-                                                                          dtype=float)))
-            pos = np.einsum("nij,nj->ni", rot[ps.joint], local) + trans[ps.joint]
-            Jp = ps.jacobians(J, pos)
-            d = pos[self.seg_b] - pos[self.seg_a]
-            L = np.linalg.norm(d, axis=1)
-            u = d / L[:, None]
-            dseg = np.einsum("si,siv->sv", u, Jp[self.seg_b] - Jp[self.seg_a])
-            lengths += self.incidence @ L
-            dldq += self.incidence @ dseg
-            for (k, ic, _, _), e, (ends, starts) in zip(self.moving, dp if self.moving else (),
-                                                        self.moving_segs):
-                for sgn, segs in ((1.0, ends), (-1.0, starts)):
-                    for sg in segs:
-                        own[self.seg_m[sg], ic] += sgn * (u[sg] @ e)
-        if self.complex:
-            self._complex(rot, trans, J, q, lengths, dldq, own)
+        ps = self.points
+        if len(self.cond_idx):
+            active = np.ones(len(self.owner), dtype=bool)
+            x = q[self.cond_coord]
+            active[self.cond_idx] = (x >= self.cond_lo) & (x <= self.cond_hi)
+            if not np.array_equal(active, self._active):
+                self._segments(active)
+        local = ps.local
+        dp = {}
+        if self.moving:
+            local = local.copy()
+            for k, ic, fs, pl in self.moving:
+                x = q[ic]
+                local[k] = pl.act(np.array([f(x, 0) for f in fs], dtype=float))
+                # ∂p/∂q_c of the point itself: R_joint · R_body · ∂loc/∂q_c
+                dp[k] = (ic, rot[ps.joint[k]] @ (pl.rotation @ np.array([f(x, 1) for f in fs],
+                                                                         dtype=float)))
+        pos = np.einsum("nij,nj->ni", rot[ps.joint], local) + trans[ps.joint]
+        Jp = ps.jacobians(J, pos)
+        a, b = self.seg_a, self.seg_b
+        d = pos[b] - pos[a]
+        L = np.linalg.norm(d, axis=1)
+        u = d / L[:, None]
+        dseg = np.einsum("si,siv->sv", u, Jp[b] - Jp[a])
+        lengths = self.incidence @ L
+        dldq = self.incidence @ dseg
+        own = np.zeros((self.nm, self.model.n))
+        for (k, ic, _, _), (ends, starts) in zip(self.moving, self._moving_segs):
+            e = dp[k][1]
+            for sgn, segs in ((1.0, ends), (-1.0, starts)):
+                for sg in segs:
+                    own[self.seg_m[sg], ic] += sgn * (u[sg] @ e)
         return lengths, dldq, own
 
     def moment_arms(self, data, rot, trans, J, q: np.ndarray, T: np.ndarray | None = None):
@@ -292,41 +306,6 @@ class MusclePaths:
         for f, k in zip(cm.identity_full, cm.identity_model):
             dldq[:, f] += own[:, k]
         return lengths, dldq
-
-    def _complex(self, rot, trans, J, q, lengths, dldq, own):
-        model = self.model
-        ci = model.coordinate_index
-        for i in self.complex:
-            m = model.muscles[i]
-            P, Js, Ds = [], [], []
-            for p in m.points:
-                b = model.bodies[p.body]
-                if p.is_conditional:
-                    x = q[ci[p.coordinate]]
-                    if not (p.range[0] <= x <= p.range[1]):
-                        continue
-                R, t = rot[b.joint_id], trans[b.joint_id]
-                dp = None
-                if p.is_moving:
-                    x = q[ci[p.coordinate]]
-                    loc = np.array([float(f(x, 0)) for f in p.functions])
-                    dloc = np.array([float(f(x, 1)) for f in p.functions])
-                    dp = (ci[p.coordinate], R @ (b.placement.rotation @ dloc))
-                else:
-                    loc = np.asarray(p.location, float)
-                pos = R @ b.placement.act(loc) + t
-                P.append(pos)
-                Js.append(_point_jacobians(J, pos[None, :], self.support[[b.joint_id]])[0])
-                Ds.append(dp)
-            for a in range(len(P) - 1):
-                d = P[a + 1] - P[a]
-                L = np.linalg.norm(d)
-                u = d / L
-                lengths[i] += L
-                dldq[i] += u @ (Js[a + 1] - Js[a])
-                for sgn, dp in ((1.0, Ds[a + 1]), (-1.0, Ds[a])):
-                    if dp is not None:
-                        own[i, dp[0]] += sgn * (u @ dp[1])
 
 
 def support_matrix(model: Model) -> np.ndarray:
