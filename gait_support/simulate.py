@@ -1,0 +1,925 @@
+"""A simulated normal walk on a musculoskeletal model: gait states that obey its equations of motion.
+
+Issue 4 (simulated part). ``simulate_walk(model)`` returns a list of :class:`~.state.GaitState`;
+``main_simulate(path)`` writes them to a bag (``gait-support simulate --output bags/walk.mcap``).
+
+Route (deterministic; no random numbers anywhere):
+
+1. **Normative kinematics.** Sagittal hip, knee and ankle angles, hip ab/adduction and rotation and
+   the pelvis' tilt, obliquity and rotation are smooth periodic functions of gait-cycle phase
+   (Fourier series, 8 harmonics) fitted to control points that are an *approximate reproduction of
+   the published mean curves* of normal-cadence walking in Winter, D.A. (2009) *Biomechanics and
+   Motor Control of Human Movement*, 4th ed., Wiley (Appendix A kinematic tables, normal cadence),
+   and Kadaba, M.P., Ramakrishnan, H.K., Wootten, M.E. (1990) *Measurement of lower extremity
+   kinematics during level walking*, J. Orthop. Res. 8, 383–392 (frontal/transverse plane and pelvis).
+   The values were written from knowledge of those curves, not copied from the tables. The left side
+   is the right side shifted by half a cycle (frontal/transverse pelvis motion antisymmetric).
+2. **Feet on the ground.** Each stance foot follows the three rockers of Perry & Burnfield (2010):
+   heel rocker (the hindfoot turns about the line through its two heel points, which stay fixed),
+   foot flat (hindfoot fixed), forefoot rocker (the hindfoot turns about the line through its two
+   metatarsal points; the toes stay on the ground through the MTP joint). The foot's pitch about
+   those lines is the normative one (from the normative angles' forward kinematics), blended to zero
+   with a quintic smooth step between heel strike and foot flat and between heel off and toe off, so
+   the pose is C² everywhere and loaded points never slip. The stance leg (hip 3, knee, ankle,
+   subtalar) is solved exactly (Newton) from the pelvis pose and the foot pose; the swing leg is the
+   normative curve plus a quintic Hermite correction that meets the stance solution with value,
+   velocity and acceleration at toe off and at the next heel strike.
+3. **Centre of mass from the ground-reaction force.** The total vertical GRF is designed as the sum
+   of the two feet's classic double-hump curve (peaks ~1.15 BW, valley ~0.7 BW, mean over the cycle
+   exactly 1 BW); the vertical COM path is its double integral (periodic). The horizontal COM path is
+   the periodic solution of the moment balance about the COM,
+   m z c̈_x = (c_x − p_x) F_z − L̇_y,  m z c̈_y = (c_y − p_y) F_z + L̇_x,
+   with the centre of pressure p moving from heel to metatarsal heads under each foot (its share of
+   load weighting the two feet in double support) and L̇ the whole body's rate of change of angular
+   momentum about the COM (Pinocchio, from the current kinematics). The pelvis translation is set so
+   that the model's COM follows that path (fixed-point iteration, ~10 passes); the mean height so the
+   stance knee never straightens past ~4° of flexion.
+4. **Splines.** q on a fine periodic grid → periodic quintic splines; q̇, q̈ are their exact
+   derivatives (pelvis_tx as v·t plus a periodic spline).
+5. **Forces per frame** (static optimization): unknowns muscle forces 0 ≤ F ≤ F_max, contact forces
+   at the loaded points as f = f_min e_z + Σ_k β_k e_k, β ≥ 0 (e_k: edges of an 8-sided pyramid
+   inscribed in the friction cone μ), and the coordinate actuators; minimize Σ(F/F_max)² +
+   w Σ(τ_act/τ_ref)² + ε Σβ² subject to M(q)q̈ + h(q, q̇) = R f_M + τ_lig + τ_act + Σ J_iᵀ f_i.
+   The actuators are eliminated (each coordinate's actuators take the remainder of its equation),
+   which leaves a bounded linear least-squares problem (``scipy.optimize.lsq_linear``, BVLS) and the
+   equations of motion hold to round-off. Loaded points carry f_z ≥ f_min = 1.2 % BW (the
+   decomposition enforces points above 1 % BW); the others exactly zero. τ_lig is the Decomposer's
+   ligament law (:class:`~.model.Ligament`).
+
+Which points are loaded: heel points from heel strike (once the foot's designed load exceeds the
+threshold) until their share of the foot's load falls below it before heel off; metatarsal points
+from soon after foot flat until toe off; the toe point touches the ground but is not loaded.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import PchipInterpolator, make_interp_spline
+from scipy.optimize import lsq_linear
+
+from .decomposition import MusclePaths
+from .model import Model
+from .state import GaitState
+
+# --------------------------------------------------------------------------------------------
+# Normative curves (degrees vs % of the gait cycle from right heel strike), anatomical signs:
+# flexion, knee flexion, dorsiflexion, adduction, internal rotation, MTP extension positive.
+# Approximate reproduction of the published mean curves (Winter 2009; Kadaba et al. 1990).
+# --------------------------------------------------------------------------------------------
+NORMATIVE_LEG = {
+    "hip_flexion": [(0, 25), (5, 24), (10, 21), (15, 17), (20, 13), (25, 9), (30, 5), (35, 1),
+                    (40, -3), (45, -7), (50, -10), (55, -10), (60, -6), (65, 1), (70, 9), (75, 17),
+                    (80, 23), (85, 27), (90, 28), (95, 27)],
+    "knee": [(0, 3), (5, 10), (10, 16), (15, 19), (20, 17), (25, 13), (30, 9), (35, 6), (40, 5),
+             (45, 6), (50, 10), (55, 20), (60, 35), (65, 50), (70, 60), (73, 62), (76, 61),
+             (80, 55), (85, 42), (90, 25), (95, 9)],
+    "ankle": [(0, 0), (4, -4), (8, -5), (12, -2), (16, 1), (20, 4), (25, 6), (30, 8), (35, 9),
+              (40, 10), (45, 11), (50, 9), (55, 2), (60, -12), (63, -16), (66, -16), (70, -11),
+              (75, -5), (80, -1), (85, 0), (90, 1), (95, 1)],
+    "hip_adduction": [(0, 2), (5, 5), (10, 7), (15, 8), (20, 7), (30, 5), (40, 3), (50, 1),
+                      (55, -2), (60, -5), (65, -7), (70, -7), (80, -5), (90, -2)],
+    "hip_rotation": [(0, 2), (15, 4), (30, 2), (50, -2), (60, -4), (70, -3), (85, 0)],
+    "subtalar": [(0, 0), (50, 0)],
+    "mtp": [(0, 0), (40, 0), (50, 10), (58, 30), (62, 30), (68, 15), (75, 0), (90, 0)],
+}
+#: whole-body pelvis motion (right heel strike at 0): tilt (anterior +, deviation from the mean),
+#: obliquity (rotation about the forward axis, left side up +), rotation (about vertical, +: right
+#: side forward). Obliquity and rotation are antisymmetric over half a cycle, tilt repeats per step.
+NORMATIVE_PELVIS = {
+    "tilt": [(0, -0.5), (10, -1.2), (20, -0.6), (30, 0.4), (40, 1.1), (50, -0.5), (60, -1.2),
+             (70, -0.6), (80, 0.4), (90, 1.1)],
+    "list": [(0, 0), (5, -2.5), (12, -4.5), (20, -3.5), (30, -2), (40, -1), (50, 0), (55, 2.5),
+             (62, 4.5), (70, 3.5), (80, 2), (90, 1)],
+    "rotation": [(0, 4), (12.5, 2.8), (25, 0), (37.5, -2.8), (50, -4), (62.5, -2.8), (75, 0),
+                 (87.5, 2.8)],
+}
+LEG_ROLES = ("hip_flexion", "hip_adduction", "hip_rotation", "knee", "ankle", "subtalar", "mtp")
+IK_ROLES = LEG_ROLES[:6]
+_NAMES = {  # role → candidate coordinate names (default model first, then tests/biped.py)
+    "hip_flexion": ("hip_flexion_{s}",), "hip_adduction": ("hip_adduction_{s}",),
+    "hip_rotation": ("hip_rotation_{s}",), "knee": ("knee_angle_{s}", "knee_{s}"),
+    "ankle": ("ankle_angle_{s}", "ankle_{s}"), "subtalar": ("subtalar_angle_{s}", "subtalar_{s}"),
+    "mtp": ("mtp_angle_{s}", "mtp_{s}"),
+    "tx": ("pelvis_tx",), "ty": ("pelvis_ty",), "tz": ("pelvis_tz",), "tilt": ("pelvis_tilt",),
+    "list": ("pelvis_list",), "rotation": ("pelvis_rotation", "pelvis_rot"),
+    "lumbar_extension": ("lumbar_extension",), "lumbar_bending": ("lumbar_bending",),
+    "lumbar_rotation": ("lumbar_rotation",),
+}
+
+
+class FourierCurve:
+    """A periodic function of phase φ (period 1) through control points (φ in %, value), degrees in,
+    radians out: PCHIP through the periodic points, then the first ``harmonics`` Fourier terms."""
+
+    def __init__(self, points, harmonics: int = 8, scale: float = np.pi / 180.0):
+        p = np.array(sorted(points), float)
+        x, y = p[:, 0] / 100.0, p[:, 1] * scale
+        xx = np.concatenate([x - 1.0, x, x + 1.0])
+        f = PchipInterpolator(xx, np.tile(y, 3))
+        n = 512
+        g = f(np.arange(n) / n)
+        c = np.fft.rfft(g) / n
+        self.a0 = c[0].real
+        k = np.arange(1, harmonics + 1)
+        self.k = k
+        self.a = 2 * c[k].real  # cos
+        self.b = -2 * c[k].imag  # sin
+
+    def __call__(self, phi, nu: int = 0):
+        phi = np.asarray(phi, float)
+        w = 2 * np.pi * self.k
+        arg = np.multiply.outer(phi, w)
+        c, s = np.cos(arg), np.sin(arg)
+        if nu == 0:
+            return self.a0 + c @ self.a + s @ self.b
+        # d^nu/dphi^nu
+        wn = w ** nu
+        ph = [(c, s), (-s, c), (-c, -s), (s, -c)][nu % 4]
+        return ph[0] @ (self.a * wn) + ph[1] @ (self.b * wn)
+
+
+def _smoothstep(x):
+    """Quintic smooth step 0 → 1 on [0, 1] with zero first and second derivatives at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10 - 15 * x + 6 * x * x)
+
+
+def _quintic_hermite(t0, t1, y0, y1):
+    """Coefficients of the quintic on [t0, t1] (in s = t − t0) with value, 1st, 2nd derivative
+    y0 = (p, v, a) at t0 and y1 at t1 (arrays of shape (3, n))."""
+    h = t1 - t0
+    p0, v0, a0 = y0
+    p1, v1, a1 = y1
+    c0, c1, c2 = p0, v0, a0 / 2
+    # solve for c3, c4, c5
+    A = np.array([[h ** 3, h ** 4, h ** 5], [3 * h ** 2, 4 * h ** 3, 5 * h ** 4],
+                  [6 * h, 12 * h ** 2, 20 * h ** 3]])
+    rhs = np.stack([p1 - (c0 + c1 * h + c2 * h * h), v1 - (c1 + 2 * c2 * h), a1 - 2 * c2])
+    c345 = np.linalg.solve(A, rhs)
+    return np.stack([c0, c1, c2, c345[0], c345[1], c345[2]])
+
+
+def _poly_eval(c, s):
+    return sum(c[k] * s ** k for k in range(6))
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------------
+@dataclass
+class WalkParameters:
+    """Timing and shape of the simulated walk (fractions of the gait cycle unless stated)."""
+    speed: float = 1.3  # m/s
+    cycle_time: float = 1.1  # s (two steps)
+    stance: float = 0.60  # toe off of the same foot
+    foot_flat: float = 0.08
+    heel_off: float = 0.34
+    step_width: float = 0.12  # m, between the two feet's heel centres
+    toe_out: float = 6.0  # deg, foot progression angle
+    # single-foot vertical GRF in BW at phases (fractions): the classic double hump
+    # (phase, BW); the valley value (None) is solved so that the cycle's mean GRF is 1 BW. The two
+    # feet's curves overlap in double support to ~1.15 BW (the COM turns upward there).
+    grf_points: tuple = ((0.0, 0.0), (0.02, 0.20), (0.04, 0.50), (0.06, 0.80), (0.08, 1.00),
+                         (0.10, 1.10), (0.13, 1.15), (0.17, 1.07), (0.22, 0.90), (0.29, None),
+                         (0.36, 0.84), (0.42, 0.99), (0.47, 1.12), (0.50, 1.13), (0.52, 0.95),
+                         (0.54, 0.66), (0.56, 0.36), (0.58, 0.14), (0.60, 0.0))
+    min_knee_flexion: float = 4.0  # deg, the most the stance knee straightens
+    grid: int = 440  # samples per cycle of the kinematic design
+    iterations: int = 40
+    f_min: float = 0.012  # BW, least vertical force of a loaded point
+    load_margin: float = 1.25  # a point set is loaded when its designed share ≥ margin·n·f_min
+    residual_weight: float = 1.0e4  # on (τ/ (1e-2 BW)) ... see _actuator_costs
+    reserve_weight: float = 1.0e2
+    contact_weight: float = 1.0e-6  # on (β / BW)²
+    mu: float | None = None  # friction coefficient (default: the model's spring law, 0.8)
+
+
+# --------------------------------------------------------------------------------------------
+# Kinematics helper on a private copy of the skeleton (frames at the bodies and contact points)
+# --------------------------------------------------------------------------------------------
+class _Kin:
+    def __init__(self, model: Model):
+        self.model = model
+        self.pm = pin.Model(model.pin_model)
+        pm = self.pm
+        self.fid = {}
+        for name, b in model.bodies.items():
+            if name == "ground":
+                continue
+            self.fid[name] = pm.addFrame(pin.Frame("sim:" + name, b.joint_id, b.placement,
+                                                   pin.FrameType.OP_FRAME))
+        for c in model.contacts:
+            b = model.bodies[c.body]
+            pl = b.placement * pin.SE3(np.eye(3), np.asarray(c.location, float))
+            self.fid["pt:" + c.name] = pm.addFrame(pin.Frame("sim:pt:" + c.name, b.joint_id, pl,
+                                                             pin.FrameType.OP_FRAME))
+        self.data = pm.createData()
+        self.cm = model.coordinate_map
+
+    def fk(self, q):
+        qf, _, _, T = self.cm.full(q, np.zeros_like(q))
+        pin.forwardKinematics(self.pm, self.data, qf)
+        pin.updateFramePlacements(self.pm, self.data)
+        self.T = T
+        self.qf = qf
+        return qf
+
+    def pose(self, name) -> pin.SE3:
+        return self.data.oMf[self.fid[name]]
+
+    def point(self, cname) -> np.ndarray:
+        return self.data.oMf[self.fid["pt:" + cname]].translation.copy()
+
+    def jac(self, name, ref=pin.LOCAL):
+        """6 × n Jacobian in model coordinates (after fk)."""
+        J = pin.computeFrameJacobian(self.pm, self.data, self.qf, self.fid[name], ref)
+        return J @ self.T
+
+    def com(self, q):
+        qf, _, _, _ = self.cm.full(q, np.zeros_like(q))
+        return pin.centerOfMass(self.pm, self.data, qf).copy()
+
+
+def _find(model: Model, role: str, side: str = "") -> str | None:
+    for pat in _NAMES[role]:
+        n = pat.format(s=side)
+        if n in model.coordinate_index:
+            return n
+    return None
+
+
+# --------------------------------------------------------------------------------------------
+# The walk design
+# --------------------------------------------------------------------------------------------
+class WalkDesign:
+    """Builds the periodic kinematics of one gait cycle on a model (see the module docstring)."""
+
+    def __init__(self, model: Model, params: WalkParameters):
+        self.model, self.p = model, params
+        self.kin = _Kin(model)
+        self.T = params.cycle_time
+        self.v = params.speed
+        n = model.n
+        ci = model.coordinate_index
+        self.idx = {}
+        for s in ("r", "l"):
+            for r in LEG_ROLES:
+                nm = _find(model, r, s)
+                if nm is None and r != "mtp" and r != "subtalar":
+                    raise ValueError(f"{model.name}: no coordinate for {r} ({s})")
+                self.idx[(r, s)] = ci[nm] if nm is not None else None
+        for r in ("tx", "ty", "tz", "tilt", "list", "rotation", "lumbar_extension",
+                  "lumbar_bending", "lumbar_rotation"):
+            nm = _find(model, r)
+            self.idx[r] = ci[nm] if nm is not None else None
+        for r in ("tx", "ty", "tz", "tilt", "list", "rotation"):
+            if self.idx[r] is None:
+                raise ValueError(f"{model.name}: no pelvis coordinate for {r}")
+        self.n = n
+        self.curves = {r: FourierCurve(NORMATIVE_LEG[r]) for r in LEG_ROLES}
+        self.pelvis_curves = {r: FourierCurve(NORMATIVE_PELVIS[r]) for r in NORMATIVE_PELVIS}
+        self._signs()
+        self._feet()
+
+    # ---- conventions -----------------------------------------------------------------------
+    def _q_stand(self):
+        q = np.zeros(self.n)
+        return q
+
+    def _signs(self):
+        """Anatomical sign of each coordinate, probed from the forward kinematics at q = 0."""
+        kin = self.kin
+        q = self._q_stand()
+        kin.fk(q)
+        sign = {}
+        ey, ez, ex = np.array([0, 1.0, 0]), np.array([0, 0, 1.0]), np.array([1.0, 0, 0])
+
+        def lin(body, i):
+            return kin.jac(body, pin.LOCAL_WORLD_ALIGNED)[:3, i]
+
+        def ang(body, i):
+            return kin.jac(body, pin.LOCAL_WORLD_ALIGNED)[3:, i]
+
+        for s in ("r", "l"):
+            med = 1.0 if s == "r" else -1.0  # medial direction along world y
+            femur, tibia, calcn, toes = (self._body(b, s) for b in ("femur", "tibia", "calcn", "toes"))
+            probes = {
+                "hip_flexion": lambda i: lin(tibia, i) @ ex,
+                "hip_adduction": lambda i: med * (lin(tibia, i) @ ey),
+                "hip_rotation": lambda i: med * (ang(femur, i) @ ez),
+                "knee": lambda i: -(lin(calcn, i) @ ex),
+                "ankle": lambda i: lin(toes, i) @ ez if toes else -(ang(calcn, i) @ ey),
+                "subtalar": lambda i: med * (ang(calcn, i) @ ex),
+                "mtp": lambda i: -(ang(toes, i) @ ey),
+            }
+            for r in LEG_ROLES:
+                i = self.idx[(r, s)]
+                if i is None:
+                    continue
+                val = probes[r](i)
+                if abs(val) < 1e-9:
+                    raise ValueError(f"{self.model.name}: cannot tell the sign of "
+                                     f"{self.model.coordinates[i]}")
+                sign[(r, s)] = float(np.sign(val))
+        pel = "pelvis"
+        # pelvis translations: which coordinate moves the pelvis along world x, y, z (and sign)
+        self.trans_idx, self.trans_sign = [None] * 3, [1.0] * 3
+        for r in ("tx", "ty", "tz"):
+            i = self.idx[r]
+            v = lin(pel, i)
+            ax = int(np.argmax(np.abs(v)))
+            if abs(abs(v[ax]) - 1.0) > 1e-9:
+                raise ValueError(f"{self.model.name}: {self.model.coordinates[i]} is not a "
+                                 "translation along a world axis")
+            self.trans_idx[ax], self.trans_sign[ax] = i, float(np.sign(v[ax]))
+        if None in self.trans_idx:
+            raise ValueError(f"{self.model.name}: pelvis translations do not span x, y, z")
+        sign["tilt"] = float(np.sign(ang(pel, self.idx["tilt"]) @ ey))
+        sign["list"] = float(np.sign(ang(pel, self.idx["list"]) @ ex))
+        sign["rotation"] = float(np.sign(ang(pel, self.idx["rotation"]) @ ez))
+        torso = "torso" if "torso" in self.model.bodies else None
+        for r, axis, sg in (("lumbar_extension", ey, -1.0), ("lumbar_bending", ex, 1.0),
+                            ("lumbar_rotation", ez, 1.0)):
+            i = self.idx[r]
+            if i is not None and torso:
+                sign[r] = float(np.sign(sg * (ang(torso, i) @ axis)))
+        self.sign = sign
+
+    def _body(self, stem, s):
+        for n in (f"{stem}_{s}",):
+            if n in self.model.bodies:
+                return n
+        return None
+
+    # ---- feet --------------------------------------------------------------------------------
+    def _feet(self):
+        """Per foot: hindfoot points in the calcn frame, the flat orientation, pivot lines."""
+        m = self.model
+        self.foot = {}
+        for s in ("r", "l"):
+            calcn = self._body("calcn", s)
+            pts = {c.role: [] for c in m.contacts if c.foot == s}
+            names = {c.role: [] for c in m.contacts if c.foot == s}
+            for c in m.contacts:
+                if c.foot != s:
+                    continue
+                if c.body != calcn and c.role != "toe":
+                    raise ValueError(f"contact {c.name}: heel/met points must be on {calcn}")
+                loc = np.asarray(c.location, float)
+                if c.body == calcn:
+                    pts[c.role].append(loc)
+                names[c.role].append(c.name)
+            heel, met = np.array(pts["heel"]), np.array(pts["met"])
+            if len(heel) != 2 or len(met) != 2:
+                raise ValueError(f"foot {s}: need two heel and two met points on {calcn}")
+            allp = np.vstack([heel, met])
+            ctr = allp.mean(axis=0)
+            _, sv, Vt = np.linalg.svd(allp - ctr)
+            nrm = Vt[2]
+            hc, mc = heel.mean(axis=0), met.mean(axis=0)
+            fwd = mc - hc
+            fwd -= nrm * (nrm @ fwd)
+            fwd /= np.linalg.norm(fwd)
+            # the normal must point from the sole into the foot: toward the calcn's mass centre
+            com = np.asarray(m.pin_model.inertias[m.bodies[calcn].joint_id].lever)
+            # (that is in the joint frame; the body placement maps body → joint)
+            com_b = m.bodies[calcn].placement.actInv(com)
+            if nrm @ (com_b - ctr) < 0:
+                nrm = -nrm
+            lat = np.cross(nrm, fwd)  # body-frame 'left' of the foot
+            B = np.column_stack([fwd, lat, nrm])  # body axes → foot axes (columns)
+            psi = np.deg2rad(self.p.toe_out) * (-1.0 if s == "r" else 1.0)
+            Rz = pin.utils.rpyToMatrix(0, 0, psi)
+            R_flat = Rz @ B.T  # world ← body
+            self.foot[s] = dict(calcn=calcn, toes=self._body("toes", s), heel=heel, met=met,
+                                hc=hc, mc=mc, R_flat=R_flat, names=names, planarity=sv[2])
+
+    def flat_pose(self, s, k):
+        """Calcn pose (world) of foot s flat on the ground for its k-th stance."""
+        f = self.foot[s]
+        L = self.v * self.T
+        x = (k + (0.5 if s == "l" else 0.0)) * L
+        y = (-0.5 if s == "r" else 0.5) * self.p.step_width
+        R = f["R_flat"]
+        # the heel centre at (x, y, z0) with the sole plane at z = 0
+        hc_w = R @ f["hc"]
+        z_sole = (R @ f["heel"][0])[2]
+        pos = np.array([x, y, 0.0]) - np.array([hc_w[0], hc_w[1], z_sole])
+        return R, pos
+
+    def pivot(self, s, k, which):
+        """(point on the line, unit axis) of foot s's heel or met line, rotation +θ lifts the toes."""
+        R, pos = self.flat_pose(s, k)
+        pts = self.foot[s][which]
+        a, b = R @ pts[0] + pos, R @ pts[1] + pos
+        u = b - a
+        u /= np.linalg.norm(u)
+        fwd = R @ (self.foot[s]["mc"] - self.foot[s]["hc"])
+        if u @ np.cross(fwd, [0, 0, 1.0]) < 0:
+            u = -u
+        return 0.5 * (a + b), u
+
+    # ---- timing ----------------------------------------------------------------------------------
+    def phase(self, t, s):
+        return (t / self.T - (0.5 if s == "l" else 0.0))
+
+    def stance_index(self, t, s):
+        """Index k of the stance that time t belongs to (or is nearest to) and phase within it."""
+        ph = self.phase(t, s)
+        k = np.floor(ph)
+        return int(k), ph - k
+
+    # ---- normative values --------------------------------------------------------------------
+    def q_normative(self, t, nu=0):
+        """Model-coordinate vector of the normative angles (pelvis translations zero)."""
+        q = np.zeros(self.n)
+        w = (1.0 / self.T) ** nu
+        for s in ("r", "l"):
+            ph = self.phase(t, s)
+            for r in LEG_ROLES:
+                i = self.idx[(r, s)]
+                if i is None:
+                    continue
+                q[i] = self.sign[(r, s)] * self.curves[r](ph, nu) * w
+        ph = t / self.T
+        for r in ("tilt", "list", "rotation"):
+            q[self.idx[r]] = self.sign[r] * self.pelvis_curves[r](ph, nu) * w
+        # trunk: counter the pelvis so the torso stays near upright and facing forward
+        for r, src, gain in (("lumbar_extension", "tilt", 0.8), ("lumbar_bending", "list", -0.8),
+                             ("lumbar_rotation", "rotation", -0.6)):
+            i = self.idx[r]
+            if i is not None and r in self.sign:
+                q[i] = self.sign[r] * gain * self.pelvis_curves[src](ph, nu) * w
+        return q
+
+    # ---- single-foot GRF design and loads ----------------------------------------------------
+    def grf_shape(self):
+        """(PCHIP of the single-foot vertical GRF in BW vs stance phase, scale 1, last phase);
+        the valley point is set so that the two feet's curves average exactly 1 BW per cycle."""
+        if not hasattr(self, "_grf"):
+            pts = list(self.p.grf_points)
+            j = next((i for i, (_, v) in enumerate(pts) if v is None), None)
+
+            def curve(v):
+                P = np.array([(x, v if y is None else y) for x, y in pts], float)
+                return PchipInterpolator(P[:, 0], P[:, 1]), P[-1, 0]
+
+            def area(v):
+                f, end = curve(v)
+                x = np.linspace(0, end, 6001)
+                return np.trapezoid(f(x), x) - 0.5
+
+            kappa = 1.0
+            if j is not None:
+                lo, hi = 0.0, 2.0
+                for _ in range(80):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if area(mid) < 0 else (lo, mid)
+                self.valley = 0.5 * (lo + hi)
+                f, end = curve(self.valley)
+            else:
+                f, end = curve(0.0)
+                x = np.linspace(0, end, 6001)
+                kappa = 0.5 / np.trapezoid(f(x), x)
+                self.valley = float("nan")
+            self._grf = (f, kappa, end)
+        return self._grf
+
+    def foot_load(self, t, s):
+        """Designed vertical load (N) of foot s at time t, and its met share."""
+        f, kappa, end = self.grf_shape()
+        _, ph = self.stance_index(t, s)
+        p = self.p
+        if ph >= end:
+            return 0.0, 0.0
+        F = float(f(ph)) * kappa * self.model.body_weight
+        share = float(_smoothstep((ph - p.foot_flat) / (p.heel_off - p.foot_flat)))
+        return max(F, 0.0), share
+
+    def loaded_sets(self, t, s):
+        """(heel loaded, met loaded, effective foot load N, effective met share)."""
+        F, share = self.foot_load(t, s)
+        thr = self.p.load_margin * 2 * self.p.f_min * self.model.body_weight
+        heel = (1 - share) * F >= thr
+        met = share * F >= thr
+        if heel and met:
+            return True, True, F, share
+        if heel:
+            return True, False, F, 0.0
+        if met:
+            return False, True, F, 1.0
+        if F >= thr:  # neither share alone is enough but the foot is: the larger share takes it
+            return (share < 0.5), (share >= 0.5), F, float(share >= 0.5)
+        return False, False, 0.0, 0.0
+
+    def cop(self, t):
+        """Designed total vertical GRF (N) and centre of pressure (x, y) at time t."""
+        Ftot, num, den = 0.0, np.zeros(2), 0.0
+        for s in ("r", "l"):
+            F, _ = self.foot_load(t, s)
+            Ftot += F
+            h, m_, Fe, sh = self.loaded_sets(t, s)
+            if Fe <= 0:
+                continue
+            k, _ = self.stance_index(t, s)
+            R, pos = self.flat_pose(s, k)
+            hc = (R @ self.foot[s]["hc"] + pos)[:2]
+            mc = (R @ self.foot[s]["mc"] + pos)[:2]
+            num += Fe * ((1 - sh) * hc + sh * mc)
+            den += Fe
+        return Ftot, num / den
+
+    # ---- stance foot -------------------------------------------------------------------------
+    def theta_norm(self, t, s):
+        """Pitch of the hindfoot (toe up +, rad) implied by the normative angles at time t."""
+        q = self.q_normative(t)
+        self.kin.fk(q)
+        R = self.kin.pose(self.foot[s]["calcn"]).rotation
+        f = self.foot[s]
+        fwd = R @ ((f["mc"] - f["hc"]) / np.linalg.norm(f["mc"] - f["hc"]))
+        return float(np.arcsin(np.clip(fwd[2], -1, 1)))
+
+    def theta_stance(self, t, s, k):
+        p = self.p
+        ph = self.phase(t, s) - k
+        th = self._theta_n(t, s)
+        eps = np.deg2rad(1.0)
+        if ph < 0.5 * (p.foot_flat + p.heel_off):
+            # smooth max(θ, 0): the heel rocker only lifts the toes
+            th = eps * np.logaddexp(0.0, th / eps)
+            return th * (1 - _smoothstep(ph / p.foot_flat)), "heel"
+        th = -eps * np.logaddexp(0.0, -th / eps)  # smooth min(θ, 0): the forefoot rocker lifts the heel
+        return th * _smoothstep((ph - p.heel_off) / (p.stance - p.heel_off)), "met"
+
+    def _theta_n(self, t, s):
+        if not hasattr(self, "_thn"):
+            N = 400
+            ts = np.arange(N + 1) * self.T / N
+            self._thn = {}
+            for ss in ("r", "l"):
+                v = np.array([self.theta_norm(x, ss) for x in ts[:-1]])
+                v = np.append(v, v[0])
+                self._thn[ss] = make_interp_spline(ts, v, k=5, bc_type="periodic")
+        return float(self._thn[s](np.mod(t, self.T)))
+
+    def foot_target(self, t, s, k):
+        """Calcn pose (SE3) of foot s at time t during (or extending) its k-th stance."""
+        R0, p0 = self.flat_pose(s, k)
+        th, which = self.theta_stance(t, s, k)
+        c, u = self.pivot(s, k, which)
+        Rr = pin.AngleAxis(th, u).matrix()
+        return pin.SE3(Rr @ R0, c + Rr @ (p0 - c)), th
+
+    # ---- inverse kinematics -----------------------------------------------------------------
+    def solve_leg(self, q, s, target: pin.SE3, tol=1e-11, maxit=60, strict=True):
+        """Hip, knee, ankle, subtalar of leg s so that its calcn has the pose ``target``
+        (Levenberg–Marquardt on the SE(3) log error; exact when the pose is reachable). A straight
+        knee is a singular start: it is bent a little first, and a failed solve is retried."""
+        ik, sg = self.idx[("knee", s)], self.sign[("knee", s)]
+        q0 = q.copy()
+        if sg * q[ik] < np.deg2rad(2.0):
+            q[ik] = sg * np.deg2rad(2.0)
+        q, err = self._lm(q, s, target, tol, maxit)
+        if err > 1e-8:
+            q1 = q0.copy()
+            for r in IK_ROLES:
+                i = self.idx[(r, s)]
+                if i is not None:
+                    q1[i] = 0.0
+            q1[ik] = sg * np.deg2rad(25.0)
+            q2, err2 = self._lm(q1, s, target, tol, 3 * maxit)
+            if err2 < err:
+                q, err = q2, err2
+        if strict and err > 1e-8:
+            raise RuntimeError(f"leg IK ({s}) did not converge: error {err:.2e}, "
+                               f"pelvis at {q[self.trans_idx]}, foot at {target.translation}")
+        self.ik_error = max(getattr(self, "ik_error", 0.0), float(err))
+        return q
+
+    def _lm(self, q, s, target, tol, maxit):
+        kin = self.kin
+        idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
+        calcn = self.foot[s]["calcn"]
+        lam = 1e-6
+        kin.fk(q)
+        err = pin.log6(kin.pose(calcn).actInv(target)).vector
+        e2 = err @ err
+        for it in range(maxit):
+            if np.max(np.abs(err)) < tol:
+                break
+            J = kin.jac(calcn, pin.LOCAL)[:, idx]
+            H = J.T @ J
+            g = J.T @ err
+            while True:
+                dq = np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-9), g)
+                qn = q.copy()
+                qn[idx] += dq
+                # stay on the flexed-knee branch (no hyperextension)
+                ik, sg = self.idx[("knee", s)], self.sign[("knee", s)]
+                if sg * qn[ik] < 0.0:
+                    qn[ik] = 0.0
+                kin.fk(qn)
+                en = pin.log6(kin.pose(calcn).actInv(target)).vector
+                if en @ en < e2:
+                    q, err, e2 = qn, en, en @ en
+                    lam = max(lam / 10, 1e-12)
+                    break
+                lam *= 10
+                if lam > 1e8:
+                    break
+            if lam > 1e8:
+                break
+        return q, float(np.max(np.abs(err)))
+
+    def toe_in_calcn(self, s, mtp):
+        """Lowest toe point in the calcn frame for an MTP angle (the chain calcn → toes only)."""
+        q = np.zeros(self.n)
+        i = self.idx[("mtp", s)]
+        if i is not None:
+            q[i] = mtp
+        self.kin.fk(q)
+        P = self.kin.pose(self.foot[s]["calcn"])
+        return [P.actInv(self.kin.point(c)) for c in self.foot[s]["names"].get("toe", [])]
+
+    def solve_mtp(self, q, s, calcn_pose: pin.SE3, th):
+        """MTP angle: the flat-foot value while the hindfoot is pitched toe up (or flat), else the
+        angle that keeps the toe point on the ground."""
+        i = self.idx[("mtp", s)]
+        if i is None or not self.foot[s]["names"].get("toe"):
+            return q
+        if th >= 0:
+            q[i] = self.mtp0[s]
+            return q
+        q[i] = self._mtp_for(s, calcn_pose, q[i] if np.isfinite(q[i]) else self.mtp0[s])
+        return q
+
+    def _mtp_for(self, s, calcn_pose, x):
+        def z(m):
+            return min((calcn_pose.act(p))[2] for p in self.toe_in_calcn(s, m))
+        for _ in range(40):
+            z0 = z(x)
+            if abs(z0) < 1e-13:
+                break
+            dz = (z(x + 1e-7) - z0) / 1e-7
+            if abs(dz) < 1e-9:
+                break
+            x = x - float(np.clip(z0 / dz, -0.3, 0.3))
+        return float(x)
+
+    def _mtp0(self):
+        self.mtp0 = {}
+        for s in ("r", "l"):
+            R, p = self.flat_pose(s, 0)
+            self.mtp0[s] = (self._mtp_for(s, pin.SE3(R, p), 0.0)
+                            if self.idx[("mtp", s)] is not None and self.foot[s]["names"].get("toe")
+                            else 0.0)
+
+    # ---- pelvis translation (periodic splines of tx − v·t, ty, tz) ----------------------------
+    def _set_pelvis(self, ts, P):
+        T = self.T
+        x = np.append(ts, T)
+        self._pel = []
+        for j in range(3):
+            y = P[:, j] - (self.v * ts if j == 0 else 0.0)
+            self._pel.append(make_interp_spline(x, np.append(y, y[0]), k=5, bc_type="periodic"))
+
+    def pelvis_at(self, t):
+        tt = np.mod(t, self.T)
+        return np.array([float(self._pel[0](tt)) + self.v * t, float(self._pel[1](tt)),
+                         float(self._pel[2](tt))])
+
+    def _base_q(self, t):
+        q = self.q_normative(t)
+        q[self.trans_idx] = np.multiply(self.trans_sign, self.pelvis_at(t))
+        return q
+
+    def _leg_idx(self, s):
+        return [self.idx[(r, s)] for r in LEG_ROLES if self.idx[(r, s)] is not None]
+
+    def normative_foot(self, t, s) -> pin.SE3:
+        """Calcn pose with the normative angles on the current pelvis path."""
+        self.kin.fk(self._base_q(t))
+        return pin.SE3(self.kin.pose(self.foot[s]["calcn"]))
+
+    def _stance_mtp(self, t, s, k, guess=None):
+        tgt, th = self.foot_target(t, s, k)
+        i = self.idx[("mtp", s)]
+        if i is None:
+            return 0.0
+        q = np.zeros(self.n)
+        q[i] = self.mtp0[s] if guess is None else guess
+        return float(self.solve_mtp(q, s, tgt, th)[i])
+
+    def _swing_plan(self, s, k):
+        """Quintic Hermite corrections (position, rotation vector, MTP angle) of the normative
+        swing foot that meet stance k at toe off and stance k + 1 at heel strike (C²)."""
+        off = 0.5 if s == "l" else 0.0
+        t0 = (k + self.p.stance + off) * self.T
+        t1 = (k + 1 + off) * self.T
+        h = 1e-3
+        i = self.idx[("mtp", s)]
+        ends = []
+        for tb, kk in ((t0, k), (t1, k + 1)):
+            D = []
+            m_guess = None
+            for j in (-2, -1, 0, 1, 2):
+                t = tb + j * h
+                st, _ = self.foot_target(t, s, kk)
+                nf = self.normative_foot(t, s)
+                dm = 0.0
+                if i is not None:
+                    m_guess = self._stance_mtp(t, s, kk, m_guess)
+                    dm = m_guess - self.sign[("mtp", s)] * self.curves["mtp"](self.phase(t, s))
+                D.append(np.concatenate([st.translation - nf.translation,
+                                         pin.log3(st.rotation @ nf.rotation.T), [dm]]))
+            D = np.array(D)
+            ends.append(np.stack([D[2], (D[0] - 8 * D[1] + 8 * D[3] - D[4]) / (12 * h),
+                                  (-D[0] + 16 * D[1] - 30 * D[2] + 16 * D[3] - D[4]) / (12 * h * h)]))
+        return t0, t1, _quintic_hermite(t0, t1, ends[0], ends[1])
+
+    def foot_pose(self, t, s):
+        """Calcn pose of foot s at time t, whether it is in stance or swing; and the MTP angle."""
+        k, ph = self.stance_index(t, s)
+        i = self.idx[("mtp", s)]
+        if ph < self.p.stance:
+            tgt, th = self.foot_target(t, s, k)
+            m = self._stance_mtp(t, s, k, self._mtp_guess.get(s)) if i is not None else 0.0
+            self._mtp_guess[s] = m
+            return tgt, m, True
+        key = (s, k)
+        if key not in self._plans:
+            self._plans[key] = self._swing_plan(s, k)
+        t0, t1, c = self._plans[key]
+        d = _poly_eval(c, t - t0)
+        nf = self.normative_foot(t, s)
+        R = pin.exp3(d[3:6]) @ nf.rotation
+        m = (self.sign[("mtp", s)] * self.curves["mtp"](self.phase(t, s)) + d[6]) if i is not None else 0.0
+        return pin.SE3(R, nf.translation + d[:3]), float(m), False
+
+    def grid_q(self, ts):
+        """q on the grid times ts (one cycle) for the current pelvis path."""
+        N = len(ts)
+        Q = np.array([self._base_q(t) for t in ts])
+        self.stance_mask = {}
+        self._plans = {}
+        self._mtp_guess = {}
+        self.ik_fail = []
+        self.swing_error = 0.0
+        for s in ("r", "l"):
+            idx = self._leg_idx(s)
+            ik_idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
+            mask = np.zeros(N, bool)
+            # start at mid-stance and go round the cycle, each solve warm-started by the last
+            start = int(np.argmin(np.abs(np.mod(self.phase(ts, s), 1.0) - 0.25)))
+            warm = None
+            for i in np.roll(np.arange(N), -start):
+                t = ts[i]
+                tgt, mtp, stance = self.foot_pose(t, s)
+                q = Q[i].copy()
+                if warm is not None:
+                    q[ik_idx] = warm
+                e0 = getattr(self, "ik_error", 0.0)
+                self.ik_error = 0.0
+                # the swing foot's path is a guide (best effort); the stance foot's is exact
+                q = self.solve_leg(q, s, tgt, strict=self.strict and stance)
+                if self.ik_error > 1e-7:
+                    self.ik_fail.append((s, round(float(np.mod(self.phase(t, s), 1.0)), 3), stance,
+                                         self.ik_error))
+                if stance:
+                    self.ik_error = max(e0, self.ik_error)
+                else:
+                    self.swing_error = max(self.swing_error, self.ik_error)
+                    self.ik_error = e0
+                warm = q[ik_idx].copy()
+                if self.idx[("mtp", s)] is not None:
+                    q[self.idx[("mtp", s)]] = mtp
+                Q[i, idx] = q[idx]
+                mask[i] = stance
+            self.stance_mask[s] = mask
+        return Q
+
+    def fit(self, ts, Q):
+        """Periodic quintic splines of q (pelvis_tx as v·t + periodic part)."""
+        T = self.T
+        x = np.append(ts, T)
+        Y = Q.copy()
+        Y[:, self.trans_idx[0]] -= self.trans_sign[0] * self.v * ts
+        Y = np.vstack([Y, Y[:1]])
+        self.spline = make_interp_spline(x, Y, k=5, bc_type="periodic")
+
+    def evaluate(self, t):
+        """q, q̇, q̈ at time(s) t (exact derivatives of the splines)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        tt = np.mod(t, self.T)
+        q, qd, qdd = self.spline(tt), self.spline(tt, 1), self.spline(tt, 2)
+        j = self.trans_idx[0]
+        q[:, j] += self.trans_sign[0] * self.v * t
+        qd[:, j] += self.trans_sign[0] * self.v
+        return q, qd, qdd
+
+    # ---- COM path from the designed GRF -----------------------------------------------------------
+    def com_and_hdot(self, ts):
+        pm, data, cm = self.kin.pm, self.kin.data, self.kin.cm
+        q, qd, qdd = self.evaluate(ts)
+        C = np.zeros((len(ts), 3))
+        H = np.zeros((len(ts), 3))
+        for i in range(len(ts)):
+            qf, vf, af, T = cm.full(q[i], qd[i])
+            pin.computeCentroidalMomentumTimeVariation(pm, data, qf, vf, T @ qdd[i] + af)
+            C[i] = data.com[0]
+            H[i] = data.dhg.angular
+        return C, H
+
+    def build(self, verbose: bool = False, strict: bool = True):
+        p, T, m = self.p, self.T, self.model
+        N = p.grid
+        ts = np.arange(N) * T / N
+        self.ts = ts
+        self._mtp0()
+        # standing: pelvis height with the soles at z = 0 and the legs straight
+        q0 = np.zeros(self.n)
+        self.kin.fk(q0)
+        zsole = min(self.kin.point(c.name)[2] for c in m.contacts if c.role == "heel")
+        z_stand = -zsole
+        q0[self.trans_idx[2]] = self.trans_sign[2] * z_stand
+        com_stand = self.kin.com(q0)
+        self.h0 = com_stand[2] - 0.05
+        offset = com_stand - np.array([0.0, 0.0, z_stand])
+        # designed vertical GRF and COP on the grid
+        Fz = np.zeros(N)
+        cop = np.zeros((N, 2))
+        for i, t in enumerate(ts):
+            Fz[i], cop[i] = self.cop(t)
+        self.Fz_design = Fz
+        acc = Fz / m.mass - m.g
+        acc -= acc.mean()
+        w = 2 * np.pi * np.fft.rfftfreq(N, T / N)
+        A = np.fft.rfft(acc)
+        Z = np.zeros_like(A)
+        Z[1:] = -A[1:] / w[1:] ** 2
+        zeta = np.fft.irfft(Z, N)
+        # spectral second derivative (periodic)
+        wf = 2 * np.pi * np.fft.fftfreq(N, T / N)
+        D2 = np.real(np.fft.ifft(-(wf ** 2)[:, None] * np.fft.fft(np.eye(N), axis=0), axis=0))
+        # first guess of the pelvis path: the COM path without L̇, at the standing COM offset
+        cz = self.h0 + zeta
+        om2 = Fz / (m.mass * cz)
+        Aop = D2 - np.diag(om2)
+        dx = np.linalg.solve(Aop, -om2 * (cop[:, 0] - self.v * ts))
+        cy = np.linalg.solve(Aop, -om2 * cop[:, 1])
+        P = np.column_stack([self.v * ts + dx, cy, cz]) - offset
+        self._set_pelvis(ts, P)
+        self.history = []
+        self.strict = False
+        use_hdot = False
+        for it in range(p.iterations):
+            self.ik_error = 0.0
+            Q = self.grid_q(ts)
+            self.fit(ts, Q)
+            C, H = self.com_and_hdot(ts)
+            if not use_hdot:
+                H = np.zeros_like(H)
+            cz = self.h0 + zeta
+            om2 = Fz / (m.mass * cz)
+            Aop = D2 - np.diag(om2)
+            dx = np.linalg.solve(Aop, -om2 * (cop[:, 0] - self.v * ts) - H[:, 1] / (m.mass * cz))
+            cy = np.linalg.solve(Aop, -om2 * cop[:, 1] + H[:, 0] / (m.mass * cz))
+            target = np.column_stack([self.v * ts + dx, cy, cz])
+            err = target - C
+            P = P + err
+            # mean height: the stance knee straightens to min_knee_flexion at most
+            kmin = np.inf
+            for s in ("r", "l"):
+                ik = self.idx[("knee", s)]
+                kmin = min(kmin, np.min(self.sign[("knee", s)] * Q[self.stance_mask[s], ik]))
+            l = 0.42
+            if self.ik_error > 1e-7:  # a stance foot out of reach: lower the body first
+                dh = -min(0.02, max(0.002, self.ik_error))
+            else:
+                dh = 2 * l * (np.cos(np.deg2rad(p.min_knee_flexion) / 2) - np.cos(kmin / 2))
+                dh *= 0.7
+            self.h0 += dh
+            P[:, 2] += dh
+            self._set_pelvis(ts, P)
+            e = np.max(np.abs(err), axis=0)
+            self.history.append((float(e.max()), float(np.rad2deg(kmin)), float(dh)))
+            if verbose:
+                print(f"iteration {it}: |COM − target| x {e[0]:.1e} y {e[1]:.1e} z {e[2]:.1e} m, "
+                      f"min stance knee {np.rad2deg(kmin):.2f}°, height step {dh:+.4f} m, "
+                      f"IK error {self.ik_error:.1e} (swing {self.swing_error:.1e}), L̇ {'on' if use_hdot else 'off'}")
+                if self.ik_fail:
+                    ph = sorted({(f[0], f[1], f[2]) for f in self.ik_fail})
+                    print("   out of reach:", ph[:3], "...", ph[-3:], len(ph))
+            if e.max() < 1e-4 and abs(dh) < 1e-4 and self.ik_error < 1e-9:
+                if use_hdot and e.max() < 1e-7 and abs(dh) < 1e-7:
+                    break
+                use_hdot = True
+        self.strict = strict
+        Q = self.grid_q(ts)
+        self.fit(ts, Q)
+        self.Q = Q
+        self.com_target = target
+        return self
