@@ -250,6 +250,10 @@ class MusclePaths:
         self.seg_m = self.owner[self.seg_b]
         self.incidence = np.zeros((self.nm, len(self.seg_b)))
         self.incidence[self.seg_m, np.arange(len(self.seg_b))] = 1.0
+        sup = self.points.support.astype(float)
+        self._sup_a = sup[self.seg_a]
+        self._sup_b = sup[self.seg_b]
+        self._sup_ba = self._sup_b - self._sup_a
         self._active = active
         # per moving point: the segments it ends (+1) and starts (−1)
         self._moving_segs = [(np.nonzero(self.seg_b == k)[0], np.nonzero(self.seg_a == k)[0])
@@ -276,12 +280,16 @@ class MusclePaths:
                 dp[k] = (ic, rot[ps.joint[k]] @ (pl.rotation @ np.array([f(x, 1) for f in fs],
                                                                          dtype=float)))
         pos = np.einsum("nij,nj->ni", rot[ps.joint], local) + trans[ps.joint]
-        Jp = ps.jacobians(J, pos)
         a, b = self.seg_a, self.seg_b
-        d = pos[b] - pos[a]
-        L = np.linalg.norm(d, axis=1)
+        Pa, Pb = pos[a], pos[b]
+        d = Pb - Pa
+        L = np.sqrt(np.einsum("si,si->s", d, d))
         u = d / L[:, None]
-        dseg = np.einsum("si,siv->sv", u, Jp[b] - Jp[a])
+        # u·(J_b − J_a) with J_p = Jv + ω × p per point: u·(ω × p) = ω·(p × u), so each segment
+        # needs three (S × 3)(3 × nv) products, not the points' (n × 3 × nv) Jacobians
+        Jv, Jw = J[:3], J[3:]
+        dseg = ((u @ Jv) * self._sup_ba + (_cross(Pb, u) @ Jw) * self._sup_b
+                - (_cross(Pa, u) @ Jw) * self._sup_a)
         lengths = self.incidence @ L
         dldq = self.incidence @ dseg
         own = np.zeros((self.nm, self.model.n))
