@@ -144,7 +144,7 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                     time.sleep(0.5)  # let it take what the others sent last
                 p.send_signal(signal.SIGINT)
             try:
-                codes[name] = p.wait(timeout=10)
+                codes[name] = p.wait(timeout=20 if name == "logger" else 10)  # Rerun: ≤ 2 + 5 s
             except subprocess.TimeoutExpired:
                 p.kill()
                 codes[name] = p.wait()

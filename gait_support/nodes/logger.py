@@ -12,7 +12,9 @@ bytes; the default 512 KiB and 1 s lose ~0.1 s at 1 kHz), stop_after (exit once 
 and as many support messages are recorded, less the states the decomposition rejected as its
 status reports them; 0: run until a signal), model ('default' or an .osim: the skeleton of the
 Rerun 3D view), rerun_state_rate (Hz of wall time at most for the 3D view: only those states are
-decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun plots; 0: every frame).
+decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun plots; 0: every frame),
+rerun_flush_timeout (s to wait at shutdown for the Rerun sinks; a viewer that is not reachable
+then loses what it has not got, the .rrd file and the MCAP are complete).
 
 On SIGINT/SIGTERM the MCAP gets its summary and index and the .rrd is flushed.
 """
@@ -48,6 +50,7 @@ def _node_class():
             self.model_spec = str(p("model", "default").value)
             self.state_rate = float(p("rerun_state_rate", 50.0).value)
             plot_rate = float(p("rerun_plot_rate", 0.0).value)
+            self.rerun_flush_timeout = float(p("rerun_flush_timeout", 2.0).value)
             os.makedirs(os.path.dirname(os.path.abspath(self.output)), exist_ok=True)
             flush_s = float(p("flush_interval", 1.0).value)
             self.writer = bag.BagWriter(self.output, chunk_size=chunk,
@@ -174,11 +177,15 @@ def _node_class():
 
         def on_shutdown(self):
             self.writer.close()
-            if self.rerun is not None:
-                self.rerun.flush()
-                self._rec.flush()
             self.get_logger().info(
                 f"{self.output}: " + ", ".join(f"{t} {n}" for t, n in self.counts.items()))
+            if self.rerun is not None:
+                try:
+                    self.rerun.flush()
+                    # bounded: a viewer that is gone (or never came) must not hold the node
+                    self._rec.flush(timeout_sec=self.rerun_flush_timeout)
+                except Exception as e:  # noqa: BLE001 - the MCAP is closed already
+                    self.get_logger().warning(f"rerun: not everything was sent: {e}")
 
     return LoggerNode
 
