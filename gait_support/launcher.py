@@ -67,7 +67,7 @@ def _cmd(module: str, params: dict) -> list[str]:
 
 
 def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_connect="",
-              contact_model="points", domain_id=None, loop=False, timeout_s=None,
+              contact_model="points", domain_id=None, loop=False, timeout_s=None, actuators=None,
               quiet=False, drain_s=10.0) -> RunResult:
     """Run the graph on a bag; returns when every node has exited.
 
@@ -92,8 +92,10 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
     stop = 0 if loop else n
     procs = {
         "logger": _cmd("logger", {"output": str(mcap), "rrd": str(rrd_path or ""),
-                                  "rerun_connect": rerun_connect, "stop_after": stop}),
-        "decomposition": _cmd("decomposition", {"model": model, "contact_model": contact_model,
+                                  "rerun_connect": rerun_connect, "stop_after": stop,
+                                  "model": model}),
+        "decomposition": _cmd("decomposition", {"model": model, "actuators": actuators or "",
+                                                "contact_model": contact_model,
                                                 "stop_after": stop}),
         "replay": _cmd("replay", {"bag": str(bag_path.resolve()), "rate": rate, "loop": loop,
                                   "wait_for_subscribers": 2,
