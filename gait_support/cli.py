@@ -240,6 +240,13 @@ def build_parser() -> argparse.ArgumentParser:
     so.set_defaults(func=lambda a: __import__("gait_support.static_optimization",
                                               fromlist=["main_estimate"]).main_estimate(a))
 
+    cf = sub.add_parser("check-findings",
+                        help="check the seed's findings (Anderson & Pandy 2003) on a trial")
+    cf.add_argument("input", help="MCAP with /gait_support/support and /gait_support/layout")
+    cf.add_argument("--foot", default="r", choices=("r", "l"))
+    cf.set_defaults(func=lambda a: __import__("gait_support.findings",
+                                              fromlist=["main_findings"]).main_findings(a))
+
     rp = sub.add_parser("report", help="draw the seed's figures from a support MCAP")
     rp.add_argument("input", help="MCAP with /gait_support/support and /gait_support/layout")
     rp.add_argument("--output", "-o", default="report.png", help=".png or .pdf")

@@ -1,0 +1,137 @@
+"""The seed's findings (Anderson & Pandy 2003, §3–4), checked on a decomposed trial.
+
+``gait-support check-findings SUPPORT.mcap`` prints each statement with its number and whether it
+holds for the trial, for the first complete stance of the chosen foot. The windows are the
+seed's: HS→FF (before foot-flat), FF→CTO (the first peak), CTO→HO (mid-stance), HO→TO (late
+stance, the second peak); a foot is flat between FF and HO.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .summary import MAJOR, Series, stances
+
+
+@dataclass
+class Finding:
+    statement: str
+    value: str
+    met: bool
+
+    def line(self) -> str:
+        return f"[{'met' if self.met else 'NOT met'}] {self.statement}: {self.value}"
+
+
+def _events_of(s: Series, foot: str):
+    st = stances(s, foot)
+    if not st:
+        return None
+    st = st[0]
+    ff = next((t for t, ev in zip(s.time, s.events) if f"FF_{foot}" in ev and st["HS"] <= t
+               <= st["TO"]), None)
+    return {**st, "FF": ff if ff is not None else st["HS"]}
+
+
+def check(s: Series, foot: str = "r") -> list[Finding]:
+    ev = _events_of(s, foot)
+    if ev is None:
+        return [Finding("a complete stance (HS, CTO, HO, TO) of the foot", "none found", False)]
+    bw = s.layout.body_weight
+    other = "l" if foot == "r" else "r"
+    t = s.time
+    grf = s.measured[:, 0 if foot == "r" else 1]
+
+    def g(group):
+        return s.group(foot, kind="muscle", group=group, side=foot)
+
+    def win(a, b):
+        return (t >= a) & (t <= b)
+
+    out = []
+    # 1. before foot-flat, the dorsiflexors give most of the muscles' support
+    w = win(ev["HS"], ev["FF"])
+    if w.sum() >= 2:
+        means = {k: g(k)[w].mean() for k in MAJOR}
+        best = max(means, key=means.get)
+        out.append(Finding("HS→FF: the dorsiflexors (DF) give most support", f"largest group "
+                           f"{best} ({means[best] / bw:.3f} BW mean; DF {means['DF'] / bw:.3f} BW)",
+                           best == "DF"))
+    else:
+        out.append(Finding("HS→FF: the dorsiflexors give most support",
+                           "foot-flat follows heel strike within one frame", False))
+    # 2. FF→CTO: GMAX, VAS and GMEDP make the first peak
+    w = win(ev["FF"], ev["CTO"] + 0.05)
+    i1 = np.nonzero(w)[0][np.argmax(grf[w])]
+    top3 = sorted(MAJOR, key=lambda k: -g(k)[i1])[:3]
+    share = sum(g(k)[i1] for k in ("GMAX", "VAS", "GMEDP")) / max(grf[i1], 1e-9)
+    out.append(Finding("First peak: gluteus maximus, vasti and posterior gluteus medius make it",
+                       f"at t = {t[i1]:.3f} s GRF {grf[i1] / bw:.2f} BW; GMAX+VAS+GMEDP "
+                       f"{share:.0%} of it; top groups {', '.join(top3)}",
+                       set(top3) >= {"GMAX", "VAS"} and share >= 0.4))
+    # 3. mid-stance: gluteus medius, with gravity
+    w = win(ev["CTO"], ev["HO"])
+    gmed = (g("GMEDA") + g("GMEDP"))[w].mean()
+    grav = s.group(foot, kind="gravity")[w].mean()
+    others = {k: g(k)[w].mean() for k in MAJOR if k not in ("GMEDA", "GMEDP")}
+    best_other = max(others, key=others.get)
+    out.append(Finding("CTO→HO: gluteus medius with gravity carry mid-stance",
+                       f"GMED {gmed / bw:.2f} BW, gravity {grav / bw:.2f} BW, next group "
+                       f"{best_other} {others[best_other] / bw:.2f} BW",
+                       gmed > others[best_other] and gmed + grav > 0.5 * grf[w].mean()))
+    # 4. the plantarflexors make the second peak; soleus about twice gastrocnemius
+    w = win(ev["HO"] - 0.05, ev["TO"])
+    i2 = np.nonzero(w)[0][np.argmax(grf[w])]
+    pf = (g("SOL") + g("GAS"))[i2] / max(grf[i2], 1e-9)
+    out.append(Finding("Second peak: the plantarflexors (SOL+GAS) make it",
+                       f"at t = {t[i2]:.3f} s GRF {grf[i2] / bw:.2f} BW; SOL+GAS {pf:.0%} of it",
+                       pf >= 0.5))
+    wl = win(ev["HO"], ev["TO"])
+    sol, gas = g("SOL")[wl].sum(), g("GAS")[wl].sum()
+    ratio = sol / gas if gas > 0 else np.inf
+    out.append(Finding("Late stance: soleus gives about twice the support of gastrocnemius",
+                       f"SOL/GAS = {ratio:.2f} (HO→TO)", 1.3 <= ratio <= 3.0))
+    # 5. gravity below 1/2 BW throughout stance and below 0.1 BW when the foot is not flat
+    ws = win(ev["HS"], ev["TO"])
+    gr = s.group(foot, kind="gravity")
+    out.append(Finding("Gravity's share stays below 0.5 BW in stance",
+                       f"max {gr[ws].max() / bw:.2f} BW", gr[ws].max() < 0.5 * bw))
+    notflat = win(ev["HS"], ev["FF"]) | win(ev["HO"] + 0.02, ev["TO"])
+    gmax_nf = gr[notflat].max() if notflat.any() else 0.0
+    out.append(Finding("... and below 0.1 BW when the foot is not flat (before FF, after HO)",
+                       f"max {gmax_nf / bw:.2f} BW", gmax_nf < 0.1 * bw))
+    # 6. centrifugal forces are small and reduce the GRF
+    v = s.group(foot, kind="velocity")[ws]
+    out.append(Finding("Centrifugal (velocity) forces are small and reduce the GRF",
+                       f"mean {v.mean() / bw:+.3f} BW, largest |.| {np.abs(v).max() / bw:.3f} BW",
+                       v.mean() <= 0 and np.abs(v).max() < 0.15 * bw))
+    # 7. contralateral muscles give at most 15 %
+    contra = s.group(foot, kind="muscle", side=other)[ws]
+    loaded = grf[ws] > 0.2 * bw
+    frac = np.abs(contra[loaded]) / grf[ws][loaded]
+    out.append(Finding("Contralateral muscles give at most 15 % of the vertical GRF",
+                       f"max {frac.max():.0%} (stance frames with GRF > 0.2 BW)",
+                       frac.max() <= 0.15))
+    # 8. muscles give 50–95 % of the vertical GRF in stance
+    ml = s.group(foot, kind={"muscle", "ligament"})[ws][loaded] / grf[ws][loaded]
+    lo, hi = np.percentile(ml, [10, 90])
+    out.append(Finding("Muscles (+ligaments) give 50–95 % of the vertical GRF in stance",
+                       f"10th–90th percentile {lo:.0%}–{hi:.0%}", lo >= 0.45 and hi <= 1.0))
+    return out
+
+
+def format_findings(s: Series, foot: str = "r") -> str:
+    lines = [f"The seed's findings on this trial ({'right' if foot == 'r' else 'left'} foot):"]
+    fs = check(s, foot)
+    lines += ["  " + f.line() for f in fs]
+    lines.append(f"  {sum(f.met for f in fs)} of {len(fs)} met")
+    return "\n".join(lines)
+
+
+def main_findings(a) -> int:
+    from . import bag
+    from .summary import collect
+    s = collect(bag.read_support(a.input))
+    print(format_findings(s, a.foot))
+    return 0
