@@ -1,0 +1,423 @@
+"""Many trials (gait_support.multi): a batch on a dask.distributed LocalCluster of 2 worker
+processes on loopback. The orchestration (failures kept per trial, re-run skips, half-written
+outputs, progress, summary tables) is tested with fake per-trial functions; the real decomposition
+on small bags cut from the bundled simulated walk, against the single-input command."""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import cloudpickle
+import numpy as np
+import psutil
+import pytest
+
+from gait_support import bag, multi, summary
+from gait_support.cli import main as cli_main
+
+# The fake trial functions below run on the workers: send them by value (the workers do not
+# import this test module).
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+WALK = Path(__file__).resolve().parent.parent / "bags" / "normal_walk.mcap"
+
+
+@pytest.fixture(scope="module")
+def client():
+    """The local cluster run_batch starts: 2 worker processes, one thread each, on 127.0.0.1."""
+    with multi.cluster_client(workers=2, n_trials=2) as c:
+        c.wait_for_workers(2, timeout=60)
+        yield c
+
+
+# ------------------------------------------------------------------------------------------------
+# Fake trials: the input file holds a frame count; names choose a failure
+# ------------------------------------------------------------------------------------------------
+def _log(trial, what="call"):
+    with open(Path(trial.mcap).parent.parent / "calls.log", "a") as f:
+        f.write(f"{trial.stem} {what}\n")
+
+
+def fake_trial(trial, params, mcap, csv_path, progress):
+    _log(trial)
+    name = Path(trial.path).name
+    if name.startswith("bad"):
+        raise multi.TrialError(f"{trial.input}: not a walk")
+    if name.startswith("boom"):
+        raise RuntimeError("boom\non two lines")
+    n = int(Path(trial.path).read_text())
+    Path(mcap).write_text("x" * n)
+    if csv_path:
+        Path(csv_path).write_text("csv\n")
+    progress(n)
+    return {"frames": n, "max_closure_N": 0.5, "max_closure_BW": 0.5 / 700.0}
+
+
+def dying_trial(trial, params, mcap, csv_path, progress):
+    """Writes half its output, then the worker process dies (kill -9 alike)."""
+    if Path(trial.path).name.startswith("die"):
+        with open(mcap, "w") as f:
+            f.write("half")
+            f.flush()
+        os._exit(1)
+    return fake_trial(trial, params, mcap, csv_path, progress)
+
+
+def _inputs(folder: Path, spec: dict) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, n in spec.items():
+        (folder / name).write_text(str(n))
+    return folder
+
+
+def _calls(tmp_path) -> list[str]:
+    f = tmp_path / "calls.log"
+    return sorted(f.read_text().split("\n")[:-1]) if f.exists() else []
+
+
+def _by_input(rows):
+    return {Path(r["input"]).name: r for r in rows}
+
+
+# ------------------------------------------------------------------------------------------------
+def test_the_local_cluster_listens_on_loopback_only(client):
+    info = client.scheduler_info()
+    assert info["address"].startswith("tcp://127.0.0.1:")
+    assert len(info["workers"]) == 2
+    assert all(w.startswith("tcp://127.0.0.1:") for w in info["workers"])
+
+    def listening():
+        p = psutil.Process()
+        return sorted({(c.laddr.ip, c.laddr.port) for c in p.net_connections(kind="inet")
+                       if c.status == psutil.CONN_LISTEN})
+
+    socks = list(client.run(listening).values()) + list(client.run(listening, nanny=True).values())
+    socks.append(client.run_on_scheduler(listening))
+    ips = {ip for s in socks for ip, _ in s}
+    assert ips == {"127.0.0.1"}, socks
+    # one thread per worker process, and no dashboard
+    assert all(w["nthreads"] == 1 for w in info["workers"].values())
+    import urllib.error
+    import urllib.request
+    port = client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.http_server.port)
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=10)
+    assert e.value.code == 404
+
+
+def test_a_failed_trial_is_reported_and_the_others_complete(client, tmp_path):
+    src = _inputs(tmp_path / "in", {"a.mcap": 30, "b.mcap": 20, "bad.mcap": 1, "boom.mcap": 1,
+                                   "c.mcap": 10})
+    out = tmp_path / "out"
+    res = multi.run_batch([str(src)], out, client=client, trial_fn=fake_trial)
+    rows = _by_input(res.rows)
+    assert [Path(r["input"]).name for r in res.rows] == ["a.mcap", "b.mcap", "bad.mcap",
+                                                         "boom.mcap", "c.mcap"]
+    for name, n in (("a.mcap", 30), ("b.mcap", 20), ("c.mcap", 10)):
+        r = rows[name]
+        assert (r["status"], r["frames"], r["error"], r["reused"]) == ("done", n, "", False)
+        assert (out / f"{Path(name).stem}.support.mcap").read_text() == "x" * n
+        assert r["worker"].startswith("tcp://127.0.0.1:")
+    assert rows["bad.mcap"]["status"] == "failed"
+    assert rows["bad.mcap"]["error"].endswith("bad.mcap: not a walk")
+    err = rows["boom.mcap"]["error"]
+    assert "boom.mcap" in err and "RuntimeError: boom on two lines" in err and "\n" not in err
+    for name in ("bad", "boom"):
+        assert not (out / f"{name}.support.mcap").exists()
+        assert not (out / f"{name}.done.json").exists()
+    assert not (out / multi.PARTIAL_DIR).exists()
+    assert (res.failed, res.frames) == (2, 60)
+    table = multi.read_summary(out / "summary.csv")
+    assert [r["input"] for r in table] == [r["input"] for r in res.rows]
+    assert list(table[0]) == list(multi.COLUMNS)
+    assert _by_input(table)["boom.mcap"]["error"] == err
+    assert _by_input(table)["a.mcap"]["frames"] == 30
+
+
+def test_a_rerun_skips_complete_trials_and_force_redoes_them(client, tmp_path):
+    src = _inputs(tmp_path / "in", {"a.mcap": 3, "b.mcap": 4, "bad.mcap": 1})
+    out = tmp_path / "out"
+    multi.run_batch([str(src / "*.mcap")], out, client=client, trial_fn=fake_trial)
+    assert _calls(tmp_path) == ["a call", "b call", "bad call"]
+    stamp = (out / "a.support.mcap").stat().st_mtime_ns
+
+    res = multi.run_batch([str(src / "*.mcap")], out, client=client, trial_fn=fake_trial)
+    rows = _by_input(res.rows)
+    assert _calls(tmp_path) == ["a call", "b call", "bad call", "bad call"]  # only the failed one
+    assert rows["a.mcap"]["reused"] and rows["b.mcap"]["reused"]
+    assert (rows["a.mcap"]["status"], rows["a.mcap"]["frames"]) == ("done", 3)
+    assert rows["bad.mcap"]["status"] == "failed" and not rows["bad.mcap"]["reused"]
+    assert (out / "a.support.mcap").stat().st_mtime_ns == stamp
+    assert res.frames == 0 and res.reused == 2
+
+    multi.run_batch([str(src / "*.mcap")], out, client=client, trial_fn=fake_trial, force=True)
+    assert _calls(tmp_path).count("a call") == 2 and _calls(tmp_path).count("b call") == 2
+
+
+def test_a_rerun_redoes_changed_inputs_parameters_and_damaged_outputs(client, tmp_path):
+    src = _inputs(tmp_path / "in", {f"{k}.mcap": 5 for k in "abcdef"})
+    old = time.time_ns() - 100 * 10**9
+    for f in src.iterdir():
+        os.utime(f, ns=(old, old))
+    out = tmp_path / "out"
+    args = dict(client=client, trial_fn=fake_trial)
+    multi.run_batch([str(src)], out, **args)
+    (src / "a.mcap").write_text("7")  # new content
+    os.utime(src / "b.mcap", ns=(old, old + 50 * 10**9))  # same content, newer (still past)
+    (out / "c.support.mcap").write_text("xx")  # an output damaged (size differs)
+    (out / "d.done.json").unlink()  # no completion mark
+    (out / "e.done.json").write_text('{"version": 1, "params"')  # a sidecar written half
+    res = multi.run_batch([str(src)], out, **args)
+    rows = _by_input(res.rows)
+    assert {k for k, r in rows.items() if not r["reused"]} == {"a.mcap", "b.mcap", "c.mcap",
+                                                                "d.mcap", "e.mcap"}
+    assert rows["a.mcap"]["frames"] == 7 and (out / "a.support.mcap").read_text() == "x" * 7
+    assert (out / "c.support.mcap").read_text() == "x" * 5
+    # other parameters: every trial again; asking for CSVs too: the ones without them again
+    res = multi.run_batch([str(src)], out, multi.Params(threshold_bw=0.02), **args)
+    assert not any(r["reused"] for r in res.rows)
+    res = multi.run_batch([str(src)], out, multi.Params(threshold_bw=0.02), csv_dir=out, **args)
+    assert not any(r["reused"] for r in res.rows)
+    assert (out / "f.csv").read_text() == "csv\n"
+    res = multi.run_batch([str(src)], out, multi.Params(threshold_bw=0.02), csv_dir=out, **args)
+    assert all(r["reused"] for r in res.rows)
+    (out / "f.csv").write_text("")  # a CSV emptied
+    res = multi.run_batch([str(src)], out, multi.Params(threshold_bw=0.02), csv_dir=out, **args)
+    assert [Path(r["input"]).name for r in res.rows if not r["reused"]] == ["f.mcap"]
+
+
+def test_a_worker_dying_mid_trial_leaves_no_output_that_counts(tmp_path):
+    import dask
+    src = _inputs(tmp_path / "in", {"a.mcap": 3, "die.mcap": 2, "b.mcap": 4})
+    out = tmp_path / "out"
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        with multi.cluster_client(workers=2, n_trials=2) as c:
+            res = multi.run_batch([str(src)], out, client=c, trial_fn=dying_trial)
+            rows = _by_input(res.rows)
+            assert rows["die.mcap"]["status"] == "failed"
+            assert "worker failed" in rows["die.mcap"]["error"]
+            assert "die.mcap" in rows["die.mcap"]["error"]
+            assert [rows[k]["status"] for k in ("a.mcap", "b.mcap")] == ["done", "done"]
+            assert not (out / "die.support.mcap").exists()
+            assert not (out / "die.done.json").exists()
+            # the half-written file is not taken for an output: the re-run tries again
+            res = multi.run_batch([str(src)], out, client=c, trial_fn=fake_trial)
+            rows = _by_input(res.rows)
+            assert not rows["die.mcap"]["reused"] and rows["die.mcap"]["status"] == "done"
+            assert rows["a.mcap"]["reused"] and rows["b.mcap"]["reused"]
+
+
+def test_progress_tells_trials_done_of_total_and_frames_per_second(client, tmp_path):
+    import io
+    src = _inputs(tmp_path / "in", {"a.mcap": 30, "b.mcap": 20, "bad.mcap": 1})
+    err = io.StringIO()
+    res = multi.run_batch([str(src)], tmp_path / "out", client=client, trial_fn=fake_trial,
+                          stream=err)
+    lines = err.getvalue().splitlines()
+    assert len(lines) == 3
+    assert [ln.split("]")[0] for ln in lines] == ["[1/3", "[2/3", "[3/3"]
+    assert all("frames/s" in ln for ln in lines)
+    assert "3/3 trials done, 1 failed, 50 frames" in lines[-1]
+    assert "bad.mcap: failed" in err.getvalue()
+    assert "3 trials: 2 done, 1 failed" in res.describe()
+    err = io.StringIO()
+    multi.run_batch([str(src)], tmp_path / "out", client=client, trial_fn=fake_trial, stream=err)
+    assert err.getvalue().startswith("2 of 3 trials up to date")
+
+
+def test_the_summary_as_parquet_equals_the_csv(client, tmp_path):
+    src = _inputs(tmp_path / "in", {"a.mcap": 3, "bad.mcap": 1})
+    res = multi.run_batch([str(src)], tmp_path / "out", client=client, trial_fn=fake_trial,
+                          summary=tmp_path / "s.parquet")
+    multi.write_summary(res.rows, tmp_path / "s.csv")
+    import pyarrow.parquet as pq
+    t = pq.read_table(tmp_path / "s.parquet")
+    assert t.column_names == list(multi.COLUMNS) and t.num_rows == 2
+    assert str(t.schema.field("frames").type) == "int64"
+    assert str(t.schema.field("peak_right_SOL_late_N").type) == "double"
+    assert str(t.schema.field("reused").type) == "bool"
+    a, b = multi.read_summary(tmp_path / "s.parquet"), multi.read_summary(tmp_path / "s.csv")
+    for ra, rb, r in zip(a, b, res.rows):
+        for c in multi.COLUMNS:
+            for v in (ra[c], rb[c]):
+                assert v == r[c] or (math.isnan(v) and math.isnan(r[c])), c
+
+
+def test_inputs_folders_globs_and_names(tmp_path):
+    src = _inputs(tmp_path / "in", {"b.mcap": 1, "a.mcap": 1, "a.support.mcap": 1, "x.txt": 1})
+    (tmp_path / "in" / "sub").mkdir()
+    (tmp_path / "in" / "sub" / "c.mcap").write_text("1")
+    names = [Path(p).name for p in multi.expand_inputs([str(src)])]
+    assert names == ["a.mcap", "b.mcap"]  # sorted, no outputs, not recursive
+    names = [Path(p).name for p in multi.expand_inputs([str(src / "**" / "*.mcap"), str(src)])]
+    assert names == ["a.mcap", "a.support.mcap", "b.mcap", "c.mcap"]  # a glob takes what it says
+    with pytest.raises(multi.BatchError, match="no file matches"):
+        multi.expand_inputs([str(src / "*.nothing")])
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "a.mcap").write_text("1")
+    with pytest.raises(multi.BatchError, match="same name 'a'"):
+        multi.plan(multi.expand_inputs([str(src), str(tmp_path / "other")]), tmp_path / "out")
+    with pytest.raises(multi.BatchError, match="is a folder"):
+        multi.run_batch([str(src)], tmp_path / "out.mcap")
+    with pytest.raises(multi.BatchError, match="--csv .* is a folder"):
+        multi.run_batch([str(src)], tmp_path / "out", csv_dir=tmp_path / "x.csv")
+
+
+def test_which_command_lines_make_a_batch(tmp_path):
+    from gait_support.cli import build_parser
+    f = tmp_path / "a.mcap"
+    f.write_text("1")
+    p = build_parser()
+
+    def batch(*argv):
+        return multi.wants_batch(p.parse_args(["decompose", *argv]))
+
+    assert not batch(str(f), "-o", "x.mcap")
+    assert not batch(str(tmp_path / "missing.mcap"), "-o", "x.mcap")  # today's error, as before
+    assert batch(str(f), str(f), "-o", "out")
+    assert batch(str(tmp_path), "-o", "out")
+    assert batch(str(tmp_path / "*.mcap"), "-o", "out")
+    assert batch(str(f), "-o", "out", "--force")
+    assert batch(str(f), "-o", "out", "--scheduler", "tcp://127.0.0.1:8786")
+
+
+def test_the_model_cache_builds_once_per_spec():
+    before = multi.model_builds()
+    m1 = multi.get_model("default")
+    m2 = multi.get_model("default")
+    assert m1 is m2
+    assert multi.model_builds() - before <= 1
+
+
+# ------------------------------------------------------------------------------------------------
+# The real decomposition, on small bags made from the simulated walk
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def trials(tmp_path_factory):
+    """A folder of small trials (three good ones, a cut one, three bad ones) and the
+    single-input command's outputs for the ones it can read."""
+    if not WALK.exists():  # test_graph fails on it; no need to fail twice
+        pytest.skip(f"{WALK} is missing (gait-support simulate --output {WALK})")
+    states = list(bag.read_states(WALK))
+    n = len(states)
+    assert n >= 60
+    root = tmp_path_factory.mktemp("multi")
+    src = root / "in"
+    src.mkdir()
+    bag.write_states(src / "walk_a.mcap", states, chunk_size=32 * 1024)
+    bag.write_states(src / "walk_b.mcap", states[: 2 * n // 3])
+    bag.write_states(src / "walk_c.mcap", states[n // 3:])
+    data = (src / "walk_a.mcap").read_bytes()
+    (src / "cut.mcap").write_bytes(data[: int(len(data) * 0.6)])  # a recorder killed
+    (src / "not_mcap.mcap").write_bytes(b"PK\x03\x04 a zip, say" * 10)
+    (src / "empty.mcap").write_bytes(b"")
+    single = root / "single"
+    single.mkdir()
+    for stem in ("walk_a", "walk_b", "walk_c", "cut"):
+        assert cli_main(["decompose", str(src / f"{stem}.mcap"), "-o",
+                         str(single / f"{stem}.support.mcap"), "--csv",
+                         str(single / f"{stem}.csv")]) == 0
+    # a bag of another message type: the support stream the single command wrote
+    (src / "wrong_type.mcap").write_bytes((single / "walk_b.support.mcap").read_bytes())
+    return src, single
+
+
+def _support(path):
+    return [(lay.names, fr) for lay, fr in bag.read_support(path)]
+
+
+def test_a_batch_gives_the_single_input_commands_numbers(client, trials, tmp_path):
+    src, single = trials
+    out = tmp_path / "out"
+    res = multi.run_batch([str(src)], out, csv_dir=out, client=client,
+                          summary=out / "summary.parquet")
+    rows = _by_input(res.rows)
+    assert {k: r["status"] for k, r in rows.items()} == {
+        "walk_a.mcap": "done", "walk_b.mcap": "done", "walk_c.mcap": "done", "cut.mcap": "partial",
+        "not_mcap.mcap": "failed", "empty.mcap": "failed", "wrong_type.mcap": "failed"}
+    assert "not an MCAP file" in rows["not_mcap.mcap"]["error"]
+    assert "empty file" in rows["empty.mcap"]["error"]
+    assert "no /gait_support/state messages" in rows["wrong_type.mcap"]["error"]
+    assert "/gait_support/support" in rows["wrong_type.mcap"]["error"]
+    assert "cut short" in rows["cut.mcap"]["error"]
+    for r in rows.values():
+        assert "\n" not in r["error"] and Path(r["input"]).name in r["error"] or not r["error"]
+
+    for stem in ("walk_a", "walk_b", "walk_c", "cut"):
+        r = rows[f"{stem}.mcap"]
+        # the CSV byte for byte, the MCAP's contributions value for value
+        assert (out / f"{stem}.csv").read_bytes() == (single / f"{stem}.csv").read_bytes()
+        got, want = _support(out / f"{stem}.support.mcap"), _support(single / f"{stem}.support.mcap")
+        assert len(got) == len(want) == r["frames"]
+        for (ng, g), (nw, w) in zip(got, want):
+            assert ng == nw and g.trial_time == w.trial_time and g.events == w.events
+            for k in ("fz_right", "fz_left", "fz_total", "com_az", "fz_per_newton"):
+                np.testing.assert_array_equal(getattr(g, k), getattr(w, k))
+        # the row from the single command's output, through gait_support.summary
+        s = summary.collect(bag.read_support(single / f"{stem}.support.mcap"))
+        assert r["frames"] == len(s.time) and r["rejected"] == 0
+        assert r["max_closure_N"] == pytest.approx(float(s.closure.max()), rel=1e-12, abs=1e-12)
+        assert r["max_closure_BW"] == pytest.approx(float(s.closure.max()) / s.layout.body_weight,
+                                                    rel=1e-9)
+        peaks = {(p["foot"], p["contributor"]): p for p in summary.peak_table(s)}
+        for foot in multi.FEET:
+            for g in summary.MAJOR:
+                for ph in summary.PHASES:
+                    v = r[f"peak_{foot}_{g}_{ph}_N"]
+                    p = peaks.get((foot, g))
+                    if p is None or math.isnan(p[ph]):
+                        assert math.isnan(v)
+                    else:
+                        assert v == pytest.approx(p[ph], rel=1e-12, abs=1e-9)
+    full = rows["walk_a.mcap"]
+    assert any(not math.isnan(full[c]) for c in multi.PEAK_COLUMNS), "a whole walk has stances"
+    assert rows["cut.mcap"]["frames"] < full["frames"]
+    for stem in ("not_mcap", "empty", "wrong_type"):
+        assert not (out / f"{stem}.support.mcap").exists() and not (out / f"{stem}.csv").exists()
+    table = multi.read_summary(out / "summary.parquet")
+    assert [r["input"] for r in table] == [r["input"] for r in res.rows]
+    # each worker built the model once, not once per trial
+    builds = client.run(multi.model_builds)
+    assert all(v <= 1 for v in builds.values()) and sum(builds.values()) >= 1, builds
+
+    res2 = multi.run_batch([str(src)], out, csv_dir=out, client=client,
+                           summary=out / "summary.parquet")
+    rows2 = _by_input(res2.rows)
+    assert {k for k, r in rows2.items() if r["reused"]} == {"walk_a.mcap", "walk_b.mcap",
+                                                             "walk_c.mcap", "cut.mcap"}
+    for k in ("walk_a.mcap", "cut.mcap"):
+        for c in multi.COLUMNS:
+            if c != "reused":
+                a, b = rows[k][c], rows2[k][c]
+                assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), c
+
+
+def test_the_command_line_runs_a_batch_with_progress(trials, tmp_path, capsys):
+    src, single = trials
+    out = tmp_path / "out"
+    argv = ["decompose", str(src / "walk_*.mcap"), str(src / "not_mcap.mcap"), "-o", str(out),
+            "--workers", "2"]
+    assert cli_main(argv) == 1  # one trial failed
+    cap = capsys.readouterr()
+    assert "4/4 trials done, 1 failed" in cap.err and "frames/s" in cap.err
+    assert "4 trials: 3 done, 1 failed" in cap.out
+    with open(out / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [Path(r["input"]).name for r in rows] == ["walk_a.mcap", "walk_b.mcap", "walk_c.mcap",
+                                                     "not_mcap.mcap"]
+    assert (out / "walk_b.support.mcap").exists() and not (out / "walk_b.csv").exists()
+    assert cli_main(argv) == 1
+    cap = capsys.readouterr()
+    assert "3 of 4 trials up to date" in cap.err
+    # one input is today's command: --output is the MCAP itself
+    one = tmp_path / "one.support.mcap"
+    assert cli_main(["decompose", str(src / "walk_b.mcap"), "-o", str(one)]) == 0
+    got, want = _support(one), _support(out / "walk_b.support.mcap")
+    assert len(got) == len(want)
+    for (ng, g), (nw, w) in zip(got, want):
+        assert ng == nw and g.trial_time == w.trial_time
+        np.testing.assert_array_equal(g.fz_total, w.fz_total)
