@@ -23,6 +23,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from typing import Callable, Sequence
 
@@ -48,6 +49,64 @@ class StopFlag:
 
     def is_set(self) -> bool:
         return self._ev.is_set()
+
+
+class RateLimitedLog:
+    """Warnings that cannot flood a log: each kind (``key``) is logged the first time at once,
+    then at most every ``period_s`` with the count suppressed since.
+
+    Cheap when it does not log (a clock read): rclpy's own ``throttle_duration_sec`` inspects the
+    caller's frame on every call (~1 ms), which at 1 kHz slows a node that drops states into
+    dropping more.
+    """
+
+    def __init__(self, logger, period_s: float = 2.0, max_keys: int = 64):
+        self.logger, self.period_s, self.max_keys = logger, period_s, max_keys
+        self._keys: set = set()
+        self._last = -float("inf")
+        self._suppressed = 0
+
+    def warning(self, text: str, key=None) -> bool:
+        """Log ``text`` unless rate-limited; returns whether it was logged."""
+        now = time.monotonic()
+        first = key is not None and key not in self._keys
+        if first and len(self._keys) < self.max_keys:
+            self._keys.add(key)
+        if not first and now - self._last < self.period_s:
+            self._suppressed += 1
+            return False
+        extra = f" (and {self._suppressed} more since)" if self._suppressed else ""
+        self.logger.warning(text + extra)
+        self._last, self._suppressed = now, 0
+        return True
+
+
+def executor_kind() -> str:
+    """The executor run_node uses unless told otherwise (env GAIT_SUPPORT_EXECUTOR)."""
+    return os.environ.get("GAIT_SUPPORT_EXECUTOR", "single")
+
+
+def info_callbacks_supported() -> bool:
+    """rclpy's EventsExecutor fails (SystemError) on callbacks that take MessageInfo."""
+    return executor_kind() != "events"
+
+
+def take_queued(sub, max_n: int):
+    """(message, MessageInfo) of the messages already queued on ``sub``, at most ``max_n``.
+
+    Lets a callback handle a burst in one executor wake-up: the SingleThreadedExecutor's wait set
+    costs more than a frame at 1 kHz. (Only with that executor: the EventsExecutor keeps its own
+    count of ready messages.)
+    """
+    for _ in range(max_n):
+        try:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+        except Exception:  # noqa: BLE001 - shutting down: the executor takes over
+            return
+        if got is None:
+            return
+        yield got
 
 
 def install_signal_handlers(flag: StopFlag, signals=(signal.SIGINT, signal.SIGTERM)) -> dict:

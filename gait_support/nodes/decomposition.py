@@ -8,7 +8,9 @@ Publishes   /gait_support/layout  (SupportLayout, latched: the contributors, onc
             /gait_support/status  (DecompositionStatus, 1 Hz and on every rejected state)
 
 Parameters (config/decomposition.yaml): model ("default" or an .osim path), contact_model
-(points | rolling | weld), threshold_bw, regularization, publish_groups.
+(points | rolling | weld), threshold_bw, regularization, publish_groups, groups_rate (Hz of trial
+time at most for the groups/* topics, default 100; 0: every frame; a group topic is published
+only while it has a subscriber, checked every 0.5 s).
 
 A bad state (lengths that disagree with the names, NaN/inf, unknown names, a state of another
 model, a trial time that does not increase, arrays over 10 000 values) is dropped with a reason —
@@ -29,7 +31,8 @@ import time
 import traceback
 
 from .. import topics as T
-from .common import qos_profile, run_node
+from .common import (RateLimitedLog, info_callbacks_supported, qos_profile, run_node,
+                     take_queued)
 
 # the groups a plain subscriber can plot (seed Figs. 1, 3, 4): muscles by group and side
 GROUP_TOPICS = ("DF", "GMAX", "VAS", "GMEDA", "GMEDP", "SOL", "GAS", "HAMS", "RF", "ADM",
@@ -65,6 +68,11 @@ def _node_class():
             self.threshold_bw = float(p("threshold_bw", 0.01).value)
             self.regularization = float(p("regularization", 0.0).value)
             self.publish_groups = bool(p("publish_groups", True).value)
+            # the plain Float64 group topics are for plotters: at most this often (Hz of trial
+            # time; 0: every frame) — 30 publishes a frame cost ~0.3 ms, a third of 1 kHz's budget
+            groups_rate = float(p("groups_rate", 100.0).value)
+            self._groups_dt = 1.0 / groups_rate if groups_rate > 0 else 0.0
+            self._last_group_t = -float("inf")
             self.stop_after = int(p("stop_after", 0).value)  # exit after this many states (0: never)
             model = load_model(self.model_spec, self.actuators or None)
             self.dec = Decomposer(model, threshold_bw=self.threshold_bw,
@@ -75,22 +83,26 @@ def _node_class():
             self.pub_layout = self.create_publisher(SupportLayout, T.LAYOUT, qos_profile(T.LAYOUT))
             self.pub_status = self.create_publisher(DecompositionStatus, T.STATUS,
                                                     qos_profile(T.STATUS))
-            self.sub = self.create_subscription(GaitState, T.STATE, self.on_state,
-                                                qos_profile(T.STATE))
+            # rclpy's EventsExecutor cannot hand over MessageInfo (SystemError in spin): then
+            # missed states are found from holes in trial time only, not from sequence numbers
+            self.with_info = info_callbacks_supported()
+            cb = self._on_state_and_drain if self.with_info else (
+                lambda msg: self.on_state(msg, None))
+            self.drain_max = int(p("drain_max", 50).value)
+            self.sub = self.create_subscription(GaitState, T.STATE, cb, qos_profile(T.STATE))
             self.layout_id = None
             self._group_pubs = {}
             self._group_index = None
             self.received = self.published = self.rejected = self.gaps = 0
             self.last_error = ""
-            self._last_log = 0.0
-            self._suppressed = 0
             self._last_t = None
             self._dt = None
             self._gap = False
             self._seq_gap = False
             self._seq = {}  # publisher gid -> last publication sequence number
             self.missed = 0  # states known (by sequence number) never to have arrived
-            self._reasons = set()  # kinds of rejection already logged
+            self._reject_log = RateLimitedLog(self.get_logger())  # each kind once, then ≤ 1/2 s
+            self._gap_log = RateLimitedLog(self.get_logger())
             self._internal_logged = False
             self.model_name = model.name
             spec = str(self.model_spec)
@@ -98,6 +110,8 @@ def _node_class():
                                  os.path.splitext(os.path.basename(spec))[0]}
             self._msg = SupportContributions()
             self.create_timer(1.0, self.publish_status)
+            self._listened = set()
+            self.create_timer(0.5, self._refresh_listeners)
             self.get_logger().info(
                 f"model {model.name} ({len(model.muscles)} muscles, {model.n} coordinates), "
                 f"contact model {self.contact_model}, enforcing points above "
@@ -123,17 +137,28 @@ def _node_class():
                 if key not in self._group_pubs:
                     self._group_pubs[key] = self.create_publisher(
                         Float64, f"{T.GROUPS_PREFIX}/{key}", qos_profile(T.SUPPORT))
+            self._refresh_listeners()
+
+        def _refresh_listeners(self):
+            """The group topics somebody subscribes to (a publish costs even with no reader)."""
+            self._listened = {k for k, pub in self._group_pubs.items()
+                              if pub.get_subscription_count() > 0}
 
         def _publish_groups(self, res):
+            if not self._listened:
+                return
             msg = Float64()
             for key, idx in self._group_index.items():
-                msg.data = float(res.fz_total[idx].sum())
-                self._group_pubs[key].publish(msg)
+                if key in self._listened:
+                    msg.data = float(res.fz_total[idx].sum())
+                    self._group_pubs[key].publish(msg)
             if self.publish_groups:
-                msg.data = float(res.fz_total.sum())
-                self._group_pubs["total"].publish(msg)
-                msg.data = float(res.measured[2])
-                self._group_pubs["measured"].publish(msg)
+                if "total" in self._listened:
+                    msg.data = float(res.fz_total.sum())
+                    self._group_pubs["total"].publish(msg)
+                if "measured" in self._listened:
+                    msg.data = float(res.measured[2])
+                    self._group_pubs["measured"].publish(msg)
 
         # -- states ----------------------------------------------------------------------------
         def _check_sequence(self, info) -> None:
@@ -172,17 +197,28 @@ def _node_class():
             self.gaps += 1
             self._gap = True
             self._seq_gap = True
-            self.get_logger().warning(f"gap: {why} ({n} missed); the next frame is flagged "
-                                      "STATUS_AFTER_GAP", throttle_duration_sec=2.0)
+            self._gap_log.warning(f"gap: {why} ({n} missed); the next frame is flagged "
+                                  "STATUS_AFTER_GAP", key="gap")
 
         def _new_stream(self) -> None:
             self.dec.events.reset()
             self._last_t, self._dt = None, None
+            self._last_group_t = -float("inf")
 
         def _check_model(self, st) -> None:
             if st.model and st.model not in self._model_names:
                 raise InputError(f"model: the state is for {st.model!r}, this node decomposes "
                                  f"{self.model_name!r}")
+
+        def _on_state_and_drain(self, msg, info):
+            """One state, then the states already queued behind it (at most drain_max): one
+            executor wake-up per burst instead of one per state — the SingleThreadedExecutor's
+            wait set costs more than a frame's decomposition at 1 kHz."""
+            self.on_state(msg, info)
+            for got in take_queued(self.sub, self.drain_max):
+                self.on_state(*got)
+                if getattr(self, "finished", False):
+                    return
 
         def on_state(self, msg, info):
             self.received += 1
@@ -228,8 +264,10 @@ def _node_class():
             self.pub_support.publish(fill_ros_msg(self._msg, contributions_to_fields(res,
                                                                                      st.stamp_ns)))
             self.published += 1
-            if self._group_index:
+            if self._group_index and (t - self._last_group_t >= self._groups_dt - 1e-9
+                                      or t < self._last_group_t):
                 self._publish_groups(res)
+                self._last_group_t = t
             self._maybe_finish()
 
         def _maybe_finish(self):
@@ -242,16 +280,7 @@ def _node_class():
             self._gap = True
             self.last_error = why[:500]
             key = re.sub(r"\[.*\]|'.*'|-?\d+(\.\d+)?(e-?\d+)?", "#", why)[:120]  # kind of problem
-            now = time.monotonic()
-            first = key not in self._reasons
-            if first and len(self._reasons) < 64:
-                self._reasons.add(key)
-            if first or now - self._last_log > 2.0:  # each kind of problem once, then rate-limited
-                extra = f" (and {self._suppressed} more since)" if self._suppressed else ""
-                self.get_logger().warning(f"state rejected: {why[:500]}{extra}")
-                self._last_log, self._suppressed = now, 0
-            else:
-                self._suppressed += 1
+            self._reject_log.warning(f"state rejected: {why[:500]}", key=key)
             self.publish_status()
             self._maybe_finish()
 
@@ -264,6 +293,8 @@ def _node_class():
             self.pub_status.publish(m)
 
         def on_shutdown(self):
+            from .replay import _wait_acked
+            _wait_acked(self.pub_support, 1.0)  # the last frames reach the recorder
             self.get_logger().info(f"{self.received} states received, {self.published} frames "
                                    f"published, {self.rejected} rejected, {self.gaps} gaps, "
                                    f"{self.missed} states missed")

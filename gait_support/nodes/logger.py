@@ -25,7 +25,7 @@ import sys
 import time
 
 from .. import topics as T
-from .common import qos_profile, run_node
+from .common import RateLimitedLog, info_callbacks_supported, qos_profile, run_node, take_queued
 
 DEFAULT_TOPICS = [T.STATE, T.LAYOUT, T.SUPPORT, T.STATUS]
 
@@ -76,6 +76,9 @@ def _node_class():
             self._state_cls = ros_class(T.GAIT_STATE)
             self._last_state_wall = 0.0
             self._model_failed = False
+            self._rerun_log = RateLimitedLog(self.get_logger())
+            self.drain_max = int(p("drain_max", 50).value)
+            self._subs_by_topic = {}
             self.subs = []  # last: everything they need is ready when messages come
             for topic in self.topics:
                 msgtype = T.TYPES.get(topic)
@@ -85,6 +88,7 @@ def _node_class():
                 self.writer.add_topic(topic, msgtype, qos)
                 self.subs.append(self.create_subscription(
                     ros_class(msgtype), topic, self._callback(topic), qos_profile(topic), raw=True))
+                self._subs_by_topic[topic] = self.subs[-1]
             self._support_cls = ros_class(T.SUPPORT_CONTRIBUTIONS)
             self._layout_cls = ros_class(T.SUPPORT_LAYOUT)
             self.layouts = {}
@@ -97,7 +101,7 @@ def _node_class():
                                       if self.rerun else ""))
 
         def _callback(self, topic):
-            def cb(data, info=None):
+            def handle(data, info):
                 now = time.time_ns()
                 pub = now
                 if info is not None:
@@ -114,6 +118,18 @@ def _node_class():
                         self._note_status(data)
                     if topic in self._streams or topic == T.STATUS:
                         self._check_done()
+
+            if not info_callbacks_supported():  # EventsExecutor: no MessageInfo, one at a time
+                return lambda data: handle(data, None)
+
+            def cb(data, info):  # info required: rclpy passes MessageInfo only then
+                handle(data, info)
+                sub = self._subs_by_topic.get(topic)
+                if sub is not None:  # what else is queued, in the same wake-up
+                    for d, i in take_queued(sub, self.drain_max):
+                        handle(d, i)
+                        if getattr(self, "finished", False):
+                            return
             return cb
 
         def _note_status(self, data):
@@ -164,7 +180,7 @@ def _node_class():
                     return  # its layout has not arrived yet
                 self.rerun.add_frame(contributions_from_msg(msg, lay))
             except Exception as e:  # a bad message must not stop the recording
-                self.get_logger().warning(f"rerun: {topic}: {e}", throttle_duration_sec=2.0)
+                self._rerun_log.warning(f"rerun: {topic}: {e}", key=(topic, type(e).__name__))
 
         def _flush_idle(self):
             now = time.monotonic()

@@ -13,11 +13,24 @@ Each loop adds the bag's duration to trial_time, so time keeps increasing across
 from __future__ import annotations
 
 import logging
+import struct
 import sys
 import time
 
 from .. import topics as T
 from .common import qos_profile, run_node
+
+
+_F64 = struct.Struct("<d")
+_STAMP = struct.Struct("<iI")
+
+
+def _wait_acked(pub, seconds: float) -> None:
+    try:
+        from rclpy.duration import Duration
+        pub.wait_for_all_acked(Duration(seconds=seconds))
+    except Exception:  # noqa: BLE001 - shutting down anyway
+        pass
 
 
 def _one_line(e) -> str:
@@ -75,7 +88,22 @@ def _node_class():
 
     from gait_support_msgs.msg import GaitState
 
+    from rclpy.serialization import serialize_message
+
     from ..messages import fill_ros_msg, state_to_fields
+
+    def serialized(fields) -> tuple[bytearray, int]:
+        """CDR bytes of a GaitState and the offset of its trial_time (little-endian CDR: the
+        stamp is at bytes 4..12, then frame_id, then trial_time aligned to 8)."""
+        buf = bytearray(serialize_message(fill_ros_msg(GaitState(), fields)))
+        if buf[:2] != b"\x00\x01":
+            raise SystemExit("replay: this rmw does not serialize little-endian CDR")
+        (n,) = struct.unpack_from("<I", buf, 12)
+        off = 8 + 4 + n
+        off += (-off) % 8
+        if _F64.unpack_from(buf, 4 + off)[0] != fields["trial_time"]:
+            raise SystemExit("replay: unexpected CDR layout of GaitState")
+        return buf, 4 + off
 
     class ReplayNode(Node):
         def __init__(self):
@@ -104,13 +132,14 @@ def _node_class():
             if not states:
                 raise SystemExit(f"replay: {self.bag}: no gait states in "
                                  f"[{self.start}, {self.end}] s")
-            self.fields = [state_to_fields(s) for s in states]
+            # serialized once: a publish then patches the stamp and trial_time in the CDR bytes
+            # (~10x cheaper than filling and serializing a message at 1 kHz)
+            self.cdr = [serialized(state_to_fields(s)) for s in states]
             self.times = [s.time for s in states]
             dts = [b - a for a, b in zip(self.times, self.times[1:])]
             self.period = (sorted(dts)[len(dts) // 2] if dts else 0.01)
             self.duration = self.times[-1] - self.times[0] + self.period
             self.pub = self.create_publisher(GaitState, T.STATE, qos_profile(T.STATE))
-            self.msg = GaitState()
             self.i = 0
             self.loops = 0
             self.sent = 0
@@ -120,8 +149,10 @@ def _node_class():
             self.get_logger().info(f"{self.bag}: {len(states)} states, "
                                    f"{self.times[0]:.3f}–{self.times[-1]:.3f} s, rate ×{self.rate:g}"
                                    f"{', looping' if self.loop else ''}")
-            self.create_timer(min(self.period / max(self.rate, 1e-9), 0.01) if self.rate > 0
-                              else 0.001, self.tick)
+            # a tick publishes every state due: at 1 kHz two per 2 ms tick (a timer callback
+            # costs about as much as a publish)
+            self.create_timer(max(0.002, min(self.period / max(self.rate, 1e-9), 0.01))
+                              if self.rate > 0 else 0.001, self.tick)
 
         def tick(self):
             now = time.monotonic()
@@ -150,14 +181,12 @@ def _node_class():
                 due = self.t0 + (t_rel / self.rate if self.rate > 0 else 0.0)
                 if due > time.monotonic():
                     return
-                f = dict(self.fields[self.i])
-                f["trial_time"] = self.times[self.i] + self.loops * self.duration
+                buf, t_off = self.cdr[self.i]
+                _F64.pack_into(buf, t_off, self.times[self.i] + self.loops * self.duration)
                 if self.restamp:
-                    f["header"] = dict(f["header"])
                     ns = time.time_ns()
-                    f["header"]["stamp"] = {"sec": ns // 1_000_000_000,
-                                            "nanosec": ns % 1_000_000_000}
-                self.pub.publish(fill_ros_msg(self.msg, f))
+                    _STAMP.pack_into(buf, 4, ns // 1_000_000_000, ns % 1_000_000_000)
+                self.pub.publish(bytes(buf))
                 self.sent += 1
                 self.i += 1
                 if self.i == len(self.times):
@@ -171,6 +200,8 @@ def _node_class():
                     return  # let the executor breathe
 
         def on_shutdown(self):
+            # stopped by a signal: what was published reaches the subscribers (reliable) first
+            _wait_acked(self.pub, 2.0)
             self.get_logger().info(f"{self.sent} states published")
 
     return ReplayNode
