@@ -120,3 +120,35 @@ def test_cli_run_refuses_a_bad_bag_before_starting_nodes(tmp_path, capsys):
         err = capsys.readouterr().err
         assert str(path) in err and "Traceback" not in err
         assert len(err.strip().splitlines()) == 1, err
+
+
+BUNDLED = Path(__file__).resolve().parents[1] / "bags" / "normal_walk.mcap"
+
+
+def test_a_truncated_bag_replays_every_recoverable_state(tmp_path):
+    """Cut the bundled walk (or the synthetic one if the bundled bag is absent) in the middle of
+    a chunk; `gait-support run` replays every state of the complete chunks, each decomposed."""
+    from gait_support import bag, topics as T
+    from gait_support.launcher import count_states, run_graph
+    from graph_helpers import walk_bag
+    src = BUNDLED
+    if not src.exists():
+        src = tmp_path / "walk.mcap"
+        walk_bag(src, duration=1.1, rate=200.0, chunk_size=16 * 1024)
+    data = src.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    with bag.BagReader(cut) as r:
+        recoverable = [m.log_time_ns for m in r.raw_messages([T.STATE])]
+        assert not r.report.complete
+    full = count_states(src)
+    assert 0 < len(recoverable) < full
+    assert count_states(cut) == len(recoverable)
+    res = run_graph(cut, tmp_path / "out", rate=4.0, rrd=False, quiet=True, timeout_s=120)
+    assert res.codes == {"replay": 0, "decomposition": 0, "logger": 0}
+    counts = {}
+    for m in bag.BagReader(res.mcap).raw_messages():
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    assert counts[T.STATE] == len(recoverable) == res.states
+    assert counts[T.SUPPORT] == len(recoverable)
+    print(f"{src.name} cut at 60 %: {len(recoverable)} of {full} states recovered and replayed")
