@@ -186,14 +186,20 @@ class WalkParameters:
                          (0.10, 1.10), (0.13, 1.15), (0.17, 1.07), (0.22, 0.90), (0.29, None),
                          (0.36, 0.84), (0.42, 0.99), (0.47, 1.12), (0.50, 1.13), (0.52, 0.95),
                          (0.54, 0.66), (0.56, 0.36), (0.58, 0.14), (0.60, 0.0))
-    min_knee_flexion: float = 4.0  # deg, the most the stance knee straightens
-    grid: int = 440  # samples per cycle of the kinematic design
-    iterations: int = 40
+    min_knee_flexion: float = 10.0  # deg, the most the stance knee straightens (reach margin)
+    grid: int = 330  # samples per cycle of the kinematic design
+    swing_blend: float = 0.10  # of the cycle: stance design → normative swing, each end
+    iterations: int = 12
+    height_iterations: int = 8  # the mean height is adapted in the first passes only
     f_min: float = 0.012  # BW, least vertical force of a loaded point
     load_margin: float = 1.25  # a point set is loaded when its designed share ≥ margin·n·f_min
-    residual_weight: float = 1.0e4  # on (τ/ (1e-2 BW)) ... see _actuator_costs
-    reserve_weight: float = 1.0e2
-    contact_weight: float = 1.0e-6  # on (β / BW)²
+    # costs: Σ (F/F_max)² + Σ weight·(τ/τ_ref)² + contact_weight·Σ (β/BW)²
+    residual_ref: float = 1.0e-3  # BW (N, or N·m for the pelvis rotations)
+    residual_weight: float = 1.0
+    reserve_ref: float = 1.0  # N·m
+    reserve_weight: float = 1.0
+    contact_weight: float = 1.0e-6
+    hard_weight: float = 1.0e12  # a coordinate without any actuator
     mu: float | None = None  # friction coefficient (default: the model's spring law, 0.8)
 
 
@@ -713,92 +719,129 @@ class WalkDesign:
         q[i] = self.mtp0[s] if guess is None else guess
         return float(self.solve_mtp(q, s, tgt, th)[i])
 
-    def _swing_plan(self, s, k):
-        """Quintic Hermite corrections (position, rotation vector, MTP angle) of the normative
-        swing foot that meet stance k at toe off and stance k + 1 at heel strike (C²)."""
-        off = 0.5 if s == "l" else 0.0
-        t0 = (k + self.p.stance + off) * self.T
-        t1 = (k + 1 + off) * self.T
-        h = 1e-3
+    def _stance_solve(self, t, s, k, q, warm):
+        ik_idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
+        tgt, th = self.foot_target(t, s, k)
+        if warm is not None:
+            q[ik_idx] = warm
+        e0 = getattr(self, "ik_error", 0.0)
+        self.ik_error = 0.0
+        q = self.solve_leg(q, s, tgt, strict=self.strict)
+        if self.ik_error > 1e-7:
+            self.ik_fail.append((s, round(float(np.mod(self.phase(t, s), 1.0)), 3), True,
+                                 self.ik_error))
+        self.ik_error = max(e0, self.ik_error)
         i = self.idx[("mtp", s)]
-        ends = []
-        for tb, kk in ((t0, k), (t1, k + 1)):
-            D = []
-            m_guess = None
-            for j in (-2, -1, 0, 1, 2):
-                t = tb + j * h
-                st, _ = self.foot_target(t, s, kk)
-                nf = self.normative_foot(t, s)
-                dm = 0.0
-                if i is not None:
-                    m_guess = self._stance_mtp(t, s, kk, m_guess)
-                    dm = m_guess - self.sign[("mtp", s)] * self.curves["mtp"](self.phase(t, s))
-                D.append(np.concatenate([st.translation - nf.translation,
-                                         pin.log3(st.rotation @ nf.rotation.T), [dm]]))
-            D = np.array(D)
-            ends.append(np.stack([D[2], (D[0] - 8 * D[1] + 8 * D[3] - D[4]) / (12 * h),
-                                  (-D[0] + 16 * D[1] - 30 * D[2] + 16 * D[3] - D[4]) / (12 * h * h)]))
-        return t0, t1, _quintic_hermite(t0, t1, ends[0], ends[1])
+        if i is not None:
+            self._mtp_guess[s] = q[i] = self._stance_mtp(t, s, k, self._mtp_guess.get(s))
+        return q
 
-    def foot_pose(self, t, s):
-        """Calcn pose of foot s at time t, whether it is in stance or swing; and the MTP angle."""
-        k, ph = self.stance_index(t, s)
+    def _carried_solve(self, t, s, k, t_ref, tau, lift, q, warm):
+        """Stance k's foot design at time t, the foot carried along with the pelvis by the
+        fraction w = (|t − t_ref|/τ)³ of the pelvis displacement since t_ref (plus a lift)."""
+        ik_idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
+        tgt, th = self.foot_target(t, s, k)
+        w = min(1.0, (abs(t - t_ref) / tau) ** 3)
+        shift = (self.pelvis_at(t) - self.pelvis_at(t_ref)) * w + np.array([0, 0, lift * w])
+        tgt = pin.SE3(tgt.rotation, tgt.translation + shift)
+        if warm is not None:
+            q[ik_idx] = warm
+        e0 = getattr(self, "ik_error", 0.0)
+        q = self.solve_leg(q, s, tgt, strict=False)
+        self.swing_error = max(self.swing_error, getattr(self, "ik_error", 0.0))
+        self.ik_error = e0
         i = self.idx[("mtp", s)]
-        if ph < self.p.stance:
-            tgt, th = self.foot_target(t, s, k)
-            m = self._stance_mtp(t, s, k, self._mtp_guess.get(s)) if i is not None else 0.0
-            self._mtp_guess[s] = m
-            return tgt, m, True
-        key = (s, k)
-        if key not in self._plans:
-            self._plans[key] = self._swing_plan(s, k)
-        t0, t1, c = self._plans[key]
-        d = _poly_eval(c, t - t0)
-        nf = self.normative_foot(t, s)
-        R = pin.exp3(d[3:6]) @ nf.rotation
-        m = (self.sign[("mtp", s)] * self.curves["mtp"](self.phase(t, s)) + d[6]) if i is not None else 0.0
-        return pin.SE3(R, nf.translation + d[:3]), float(m), False
+        if i is not None:
+            self._mtp_guess[s] = q[i] = self._mtp_for(s, tgt, self._mtp_guess.get(s, self.mtp0[s])) \
+                if th < 0 else self.mtp0[s]
+        return q
+
+    def _boundary(self, tb, s, k, warm, h=1e-3):
+        """Leg coordinates minus normative: value, 1st, 2nd derivative of the (extended) stance k
+        at time tb, by a 5-point stencil of exact IK solves continued from ``warm``."""
+        idx = self._leg_idx(s)
+        ik_idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
+        D = []
+        w = warm
+        for j in (-2, -1, 0, 1, 2):
+            t = tb + j * h
+            q = self._stance_solve(t, s, k, self._base_q(t), w)
+            w = q[ik_idx].copy()
+            D.append(q[idx] - self.q_normative(t)[idx])
+        D = np.array(D)
+        return np.stack([D[2], (D[0] - 8 * D[1] + 8 * D[3] - D[4]) / (12 * h),
+                         (-D[0] + 16 * D[1] - 30 * D[2] + 16 * D[3] - D[4]) / (12 * h * h)])
 
     def grid_q(self, ts):
-        """q on the grid times ts (one cycle) for the current pelvis path."""
+        """q on the grid times ts (one cycle) for the current pelvis path: stance legs by exact IK
+        (each solve continued from the previous one), swing legs normative plus a quintic Hermite
+        correction that meets the stance solution (value, velocity, acceleration) at both ends."""
         N = len(ts)
+        p = self.p
         Q = np.array([self._base_q(t) for t in ts])
         self.stance_mask = {}
-        self._plans = {}
         self._mtp_guess = {}
         self.ik_fail = []
         self.swing_error = 0.0
         for s in ("r", "l"):
             idx = self._leg_idx(s)
             ik_idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
-            mask = np.zeros(N, bool)
-            # start at mid-stance and go round the cycle, each solve warm-started by the last
-            start = int(np.argmin(np.abs(np.mod(self.phase(ts, s), 1.0) - 0.25)))
+            off = 0.5 if s == "l" else 0.0
+            # one stance in absolute time: k = 0, from HS to TO, on the grid's times (mod T)
+            t_hs = off * self.T
+            t_to = (off + p.stance) * self.T
+            n_st = np.nonzero(np.mod(self.phase(ts, s), 1.0) < p.stance)[0]
+            tt = t_hs + np.mod(ts[n_st] - t_hs, self.T)  # times within [t_hs, t_hs + T)
+            order = np.argsort(tt)
+            tt, n_st = tt[order], n_st[order]
+            mid = int(np.argmin(np.abs(tt - (t_hs + 0.25 * self.T))))
+            sol = {}
+            self._mtp_guess.pop(s, None)
             warm = None
-            for i in np.roll(np.arange(N), -start):
-                t = ts[i]
-                tgt, mtp, stance = self.foot_pose(t, s)
-                q = Q[i].copy()
-                if warm is not None:
-                    q[ik_idx] = warm
-                e0 = getattr(self, "ik_error", 0.0)
-                self.ik_error = 0.0
-                # the swing foot's path is a guide (best effort); the stance foot's is exact
-                q = self.solve_leg(q, s, tgt, strict=self.strict and stance)
-                if self.ik_error > 1e-7:
-                    self.ik_fail.append((s, round(float(np.mod(self.phase(t, s), 1.0)), 3), stance,
-                                         self.ik_error))
-                if stance:
-                    self.ik_error = max(e0, self.ik_error)
-                else:
-                    self.swing_error = max(self.swing_error, self.ik_error)
-                    self.ik_error = e0
+            for j in list(range(mid, len(tt))):
+                q = self._stance_solve(tt[j], s, 0, self._base_q(tt[j]), warm)
                 warm = q[ik_idx].copy()
-                if self.idx[("mtp", s)] is not None:
-                    q[self.idx[("mtp", s)]] = mtp
-                Q[i, idx] = q[idx]
-                mask[i] = stance
+                sol[j] = q
+            warm_to = warm
+            warm = sol[mid][ik_idx].copy()
+            self._mtp_guess.pop(s, None)
+            for j in range(mid - 1, -1, -1):
+                q = self._stance_solve(tt[j], s, 0, self._base_q(tt[j]), warm)
+                warm = q[ik_idx].copy()
+                sol[j] = q
+            warm_hs = warm
+            mask = np.zeros(N, bool)
+            for j, i in enumerate(n_st):
+                Q[i, idx] = sol[j][idx]
+                mask[i] = True
             self.stance_mask[s] = mask
+            # swing: the stance design continued past toe off (the forefoot pivot carried along
+            # with the pelvis and lifted, from zero velocity and acceleration) blended into the
+            # normative swing; and the same before the next heel strike
+            tau = p.swing_blend * self.T
+            sw = np.nonzero(~mask)[0]
+            tsw = t_to + np.mod(ts[sw] - t_to, self.T)
+            order = np.argsort(tsw)
+            sw, tsw = sw[order], tsw[order]
+            self._mtp_guess.pop(s, None)
+            warm = warm_to
+            for i, t in zip(sw, tsw):
+                if t - t_to >= tau:
+                    break
+                q = self._carried_solve(t, s, 0, t_to, tau, 0.04, self._base_q(t), warm)
+                warm = q[ik_idx].copy()
+                S = _smoothstep((t - t_to) / tau)
+                Q[i, idx] = (1 - S) * q[idx] + S * self.q_normative(t)[idx]
+            self._mtp_guess.pop(s, None)
+            warm = warm_hs
+            t_hs1 = t_hs + self.T
+            for i, t in zip(sw[::-1], tsw[::-1]):
+                if t_hs1 - t >= tau:
+                    break
+                q = self._carried_solve(t, s, 1, t_hs1, tau, 0.04, self._base_q(t), warm)
+                warm = q[ik_idx].copy()
+                S = _smoothstep((t_hs1 - t) / tau)
+                Q[i, idx] = (1 - S) * q[idx] + S * self.q_normative(t)[idx]
         return Q
 
     def fit(self, ts, Q):
@@ -896,7 +939,9 @@ class WalkDesign:
                 ik = self.idx[("knee", s)]
                 kmin = min(kmin, np.min(self.sign[("knee", s)] * Q[self.stance_mask[s], ik]))
             l = 0.42
-            if self.ik_error > 1e-7:  # a stance foot out of reach: lower the body first
+            if it >= p.height_iterations:
+                dh = 0.0
+            elif self.ik_error > 1e-7:  # a stance foot out of reach: lower the body first
                 dh = -min(0.02, max(0.002, self.ik_error))
             else:
                 dh = 2 * l * (np.cos(np.deg2rad(p.min_knee_flexion) / 2) - np.cos(kmin / 2))
@@ -913,13 +958,254 @@ class WalkDesign:
                 if self.ik_fail:
                     ph = sorted({(f[0], f[1], f[2]) for f in self.ik_fail})
                     print("   out of reach:", ph[:3], "...", ph[-3:], len(ph))
-            if e.max() < 1e-4 and abs(dh) < 1e-4 and self.ik_error < 1e-9:
-                if use_hdot and e.max() < 1e-7 and abs(dh) < 1e-7:
-                    break
+            if it + 1 >= p.height_iterations // 2:
                 use_hdot = True
+            if use_hdot and e.max() < 1e-6 and dh == 0.0:
+                break
         self.strict = strict
         Q = self.grid_q(ts)
         self.fit(ts, Q)
         self.Q = Q
         self.com_target = target
         return self
+
+
+# --------------------------------------------------------------------------------------------
+# Forces per frame: static optimization with contact forces (bounded least squares)
+# --------------------------------------------------------------------------------------------
+class ForceSolver:
+    """Muscle, contact and actuator forces of one frame that satisfy the equations of motion.
+
+    Unknowns u = F/F_max ∈ [0, 1] and v = β/BW ≥ 0 (f_i = f_min e_z + BW Σ_k v_ik e_k, e_k the
+    edges of an 8-sided pyramid inscribed in the friction cone); the actuators take each
+    coordinate's remainder r_j, cost Σ_j c_j r_j² with c_j from the actuators' reference torques.
+    """
+
+    def __init__(self, model: Model, kin: _Kin, params: WalkParameters):
+        self.model, self.kin, self.p = model, kin, params
+        self.paths = MusclePaths(model)
+        self.Fmax = np.array([mu.max_isometric_force for mu in model.muscles], float)
+        BW = model.body_weight
+        mu = params.mu if params.mu is not None else model.spring.mu
+        ang = np.arange(8) * np.pi / 4
+        self.E = np.column_stack([mu * np.cos(ang), mu * np.sin(ang), np.ones(8)]).T  # 3 × 8
+        self.f_min = params.f_min * BW
+        # actuator costs per coordinate
+        n = model.n
+        self.act_coord = np.array([model.coordinate_index[a.coordinate] for a in model.actuators],
+                                  int)
+        ref = np.array([params.residual_ref * BW if a.kind == "residual" else params.reserve_ref
+                        for a in model.actuators], float)
+        w = np.array([params.residual_weight if a.kind == "residual" else params.reserve_weight
+                      for a in model.actuators], float)
+        self.act_share_num = ref ** 2 / w
+        den = np.zeros(n)
+        np.add.at(den, self.act_coord, self.act_share_num)
+        self.den = den
+        self.has_act = den > 0
+        self.c = np.where(self.has_act, 1.0 / np.where(den > 0, den, 1.0), params.hard_weight)
+        L = model.ligaments
+        self.lig_idx = np.array([model.coordinate_index[x.coordinate] for x in L], dtype=int)
+        self.lig = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper,
+                              x.damping] for x in L]).reshape(-1, 7)
+
+    def ligament_torque(self, q, qd):
+        """The Decomposer's law (Ligament docstring)."""
+        tau = np.zeros(self.model.n)
+        if len(self.lig_idx):
+            x, xd = q[self.lig_idx], qd[self.lig_idx]
+            lo, hi, kl, bl, ku, bu, c = self.lig.T
+            t = kl * np.exp(-bl * (x - lo)) - ku * np.exp(bu * (x - hi)) - c * xd
+            np.add.at(tau, self.lig_idx, t)
+        return tau
+
+    def dynamics(self, q, qd, qdd):
+        """M q̈ + h − τ_lig (model coordinates), R = −∂l/∂q, and the kinematics for contacts."""
+        pm, data, cm = self.kin.pm, self.kin.data, self.model.coordinate_map
+        qf, vf, af, T = cm.full(q, qd)
+        pin.forwardKinematics(pm, data, qf, vf)
+        pin.computeJointJacobians(pm, data, qf)
+        pin.updateFramePlacements(pm, data)
+        H = np.array([Mi.homogeneous for Mi in data.oMi])
+        rot, trans = H[:, :3, :3], H[:, :3, 3]
+        _, dldq = self.paths.evaluate(data, rot, trans, data.J, q)
+        R = -(dldq @ T).T
+        M = pin.crba(pm, data, qf)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(pm, data, qf, vf)
+        b = T.T @ (M @ (T @ qdd + af) + h) - self.ligament_torque(q, qd)
+        self.T = T
+        return b, R
+
+    def contact_jacobian(self, name):
+        J = pin.getFrameJacobian(self.kin.pm, self.kin.data, self.kin.fid["pt:" + name],
+                                 pin.LOCAL_WORLD_ALIGNED)[:3]
+        return J @ self.T
+
+    def solve(self, q, qd, qdd, loaded: list[str]):
+        m, p = self.model, self.p
+        BW = m.body_weight
+        b, R = self.dynamics(q, qd, qdd)
+        n, nm = m.n, len(m.muscles)
+        Jc = [self.contact_jacobian(c) for c in loaded]
+        nb = 8 * len(loaded)
+        G = np.zeros((n, nb))
+        b0 = b.copy()
+        for i, J in enumerate(Jc):
+            G[:, 8 * i:8 * i + 8] = J.T @ self.E * BW
+            b0 -= J.T @ np.array([0.0, 0.0, self.f_min])
+        sc = np.sqrt(self.c)
+        A = np.zeros((nm + n + nb, nm + nb))
+        A[:nm, :nm] = np.eye(nm)
+        A[nm:nm + n, :nm] = sc[:, None] * (R * self.Fmax[None, :])
+        A[nm:nm + n, nm:] = sc[:, None] * G
+        A[nm + n:, nm:] = np.sqrt(p.contact_weight) * np.eye(nb)
+        y = np.zeros(nm + n + nb)
+        y[nm:nm + n] = sc * b0
+        lb = np.zeros(nm + nb)
+        ub = np.concatenate([np.ones(nm), np.full(nb, np.inf)])
+        res = lsq_linear(A, y, bounds=(lb, ub), method="bvls", tol=1e-12, lsmr_tol=None,
+                         max_iter=2000)
+        x = np.clip(res.x, lb, ub)
+        F = self.Fmax * x[:nm]
+        fc = np.zeros((len(loaded), 3))
+        for i in range(len(loaded)):
+            fc[i] = np.array([0.0, 0.0, self.f_min]) + self.E @ x[nm + 8 * i:nm + 8 * i + 8] * BW
+        r = b - R @ F
+        for i, J in enumerate(Jc):
+            r -= J.T @ fc[i]
+        # the actuators take each coordinate's remainder (shares by their costs)
+        tau_a = np.zeros(len(m.actuators))
+        if len(m.actuators):
+            tau_a = r[self.act_coord] * self.act_share_num / self.den[self.act_coord]
+        violation = np.where(self.has_act, 0.0, r)
+        return F, fc, tau_a, violation, res.status
+
+
+# --------------------------------------------------------------------------------------------
+# The walk
+# --------------------------------------------------------------------------------------------
+def _default_window(params: WalkParameters):
+    """(start, end) times: one gait cycle from the right heel strike, extended so that each
+    foot's whole stance (HS → FF → HO → TO) is inside."""
+    T = params.cycle_time
+    return -0.02 * T, (0.5 + params.stance + 0.02) * T
+
+
+def simulate_walk(model: Model | None = None, duration: float | None = None, rate: float = 200.0,
+                  speed: float = 1.3, params: WalkParameters | None = None, verbose: bool = False,
+                  design: WalkDesign | None = None) -> list[GaitState]:
+    """Simulate normal walking on ``model`` (default: the embedded default model).
+
+    duration: s of states (default: one gait cycle extended so each foot's whole stance is in,
+    ~1.25 s); rate: Hz. The states start at the instant just before right heel strike, time 0.
+    """
+    if model is None:
+        from .model import load_model
+        model = load_model("default")
+    p = params or WalkParameters(speed=speed)
+    if params is None:
+        p = replace(p, speed=speed)
+    t_start, t_end = _default_window(p)
+    if duration is not None:
+        t_end = t_start + float(duration)
+    d = design or WalkDesign(model, p).build(verbose=verbose)
+    solver = ForceSolver(model, d.kin, p)
+    nfr = int(np.floor((t_end - t_start) * rate + 1e-9)) + 1
+    times = t_start + np.arange(nfr) / rate
+    q, qd, qdd = d.evaluate(times)
+    names = model.contact_names
+    feet = tuple(c.foot for c in model.contacts)
+    roles = {c.name: c.role for c in model.contacts}
+    states = []
+    for i, t in enumerate(times):
+        loaded = []
+        for s in ("r", "l"):
+            heel, met, _, _ = d.loaded_sets(t, s)
+            for c in model.contacts:
+                if c.foot == s and ((roles[c.name] == "heel" and heel)
+                                    or (roles[c.name] == "met" and met)):
+                    loaded.append(c.name)
+        F, fc, tau_a, viol, status = solver.solve(q[i], qd[i], qdd[i], loaded)
+        forces = np.zeros((len(names), 3))
+        for c, f in zip(loaded, fc):
+            forces[names.index(c)] = f
+        d.kin.fk(q[i])
+        pos = np.array([d.kin.point(c) for c in names])
+        states.append(GaitState(
+            time=float(t - t_start), coordinate_names=model.coordinates, q=q[i], qd=qd[i],
+            qdd=qdd[i], muscle_names=model.muscle_names, muscle_forces=F,
+            actuator_names=model.actuator_names, actuator_forces=tau_a, contact_names=names,
+            contact_feet=feet, contact_positions=pos, contact_forces=forces,
+            model=model.name, body_weight=model.body_weight))
+    return states
+
+
+def main_simulate(output_path, duration: float | None = None, rate: float = 200.0,
+                  speed: float = 1.3, model=None, verbose: bool = True) -> list[GaitState]:
+    """``gait-support simulate --output bags/<name>.mcap``: simulate the walk and write its states
+    (MCAP through :func:`gait_support.bag.write_states`; ``.npz`` for a path ending in .npz)."""
+    import os
+    import sys
+    t0 = _time.perf_counter()
+    states = simulate_walk(model, duration=duration, rate=rate, speed=speed, verbose=False)
+    d = os.path.dirname(str(output_path))
+    if d:
+        os.makedirs(d, exist_ok=True)
+    if str(output_path).endswith(".npz"):
+        save_npz(output_path, states)
+    else:
+        from .bag import write_states
+        write_states(output_path, states)
+    if verbose:
+        s = summarize(states)
+        print(f"{output_path}: {len(states)} states, {states[-1].time:.3f} s at {rate:g} Hz, "
+              f"{time_text(_time.perf_counter() - t0)}; GRF peaks {s['peak1']:.2f}/{s['peak2']:.2f} "
+              f"BW, valley {s['valley']:.2f} BW; residual RMS {100 * s['residual_rms_bw']:.2f} % BW",
+              file=sys.stderr)
+    return states
+
+
+def time_text(sec: float) -> str:
+    return f"{sec:.1f} s"
+
+
+def save_npz(path, states: list[GaitState]):
+    st0 = states[0]
+    np.savez_compressed(
+        path, time=np.array([s.time for s in states]), q=np.array([s.q for s in states]),
+        qd=np.array([s.qd for s in states]), qdd=np.array([s.qdd for s in states]),
+        muscle_forces=np.array([s.muscle_forces for s in states]),
+        actuator_forces=np.array([s.actuator_forces for s in states]),
+        contact_positions=np.array([s.contact_positions for s in states]),
+        contact_forces=np.array([s.contact_forces for s in states]),
+        coordinate_names=np.array(st0.coordinate_names), muscle_names=np.array(st0.muscle_names),
+        actuator_names=np.array(st0.actuator_names), contact_names=np.array(st0.contact_names),
+        contact_feet=np.array(st0.contact_feet), model=st0.model, body_weight=st0.body_weight)
+
+
+def summarize(states: list[GaitState], model: Model | None = None) -> dict:
+    """GRF peaks and valley of the right foot's stance (BW), pelvis residual RMS (BW)."""
+    BW = states[0].body_weight
+    feet = np.array(states[0].contact_feet)
+    fr = np.array([s.contact_forces[feet == "r", 2].sum() for s in states]) / BW
+    on = np.nonzero(fr > 0)[0]
+    # the first complete right stance
+    seg = on[np.concatenate([[True], np.diff(on) == 1])] if len(on) else on
+    runs = np.split(on, np.nonzero(np.diff(on) > 1)[0] + 1) if len(on) else []
+    run = max(runs, key=len) if runs else np.array([], int)
+    f = fr[run]
+    n = len(f)
+    out = {"peak1": float("nan"), "peak2": float("nan"), "valley": float("nan")}
+    if n > 10:
+        a, b = int(0.1 * n), int(0.9 * n)
+        half = n // 2
+        out["peak1"] = float(f[:half].max())
+        out["peak2"] = float(f[half:].max())
+        i1, i2 = int(np.argmax(f[:half])), half + int(np.argmax(f[half:]))
+        out["valley"] = float(f[i1:i2 + 1].min())
+    names = states[0].actuator_names
+    res = np.array([s.actuator_forces for s in states])
+    ri = [i for i, n_ in enumerate(names) if n_.endswith("_residual")]
+    out["residual_rms_bw"] = float(np.sqrt(np.mean(res[:, ri] ** 2))) / BW if ri else 0.0
+    return out

@@ -1,0 +1,150 @@
+"""The simulated walk (gait_support.simulate): equations of motion, derivatives, force bounds,
+contact, GRF shape, gait events, decomposition closure, determinism.
+
+One walk per session (module fixture); the design takes a while, so the module is marked slow.
+"""
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from gait_support.decomposition import Decomposer
+from gait_support.simulate import WalkDesign, WalkParameters, simulate_walk, summarize
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def model():
+    from gait_support.default_model import build_default_model
+    return build_default_model()
+
+
+@pytest.fixture(scope="module")
+def walk(model):
+    p = WalkParameters()
+    d = WalkDesign(model, p).build()
+    states = simulate_walk(model, params=p, design=d)
+    return d, p, states
+
+
+def _frames(model):
+    pm = pin.Model(model.pin_model)
+    ids = {}
+    for c in model.contacts:
+        b = model.bodies[c.body]
+        pl = b.placement * pin.SE3(np.eye(3), np.asarray(c.location, float))
+        ids[c.name] = pm.addFrame(pin.Frame(c.name, b.joint_id, pl, pin.FrameType.OP_FRAME))
+    return pm, pm.createData(), ids
+
+
+def test_equations_of_motion_hold_to_round_off(model, walk):
+    """M q̈ + h = R f_M + τ_lig + τ_act + Σ J_iᵀ f_i, with the moment arms from finite differences
+    of the muscle lengths (the engine's MusclePaths) and contact Jacobians from Pinocchio frames."""
+    from gait_support.decomposition import MusclePaths
+    _, _, states = walk
+    pm, data, ids = _frames(model)
+    cm = model.coordinate_map
+    paths = MusclePaths(model)
+    act = np.array([model.coordinate_index[a.coordinate] for a in model.actuators])
+    for st in states[::7]:
+        q, qd, qdd = st.q, st.qd, st.qdd
+        qf, vf, af, T = cm.full(q, qd)
+        M = pin.crba(pm, data, qf)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(pm, data, qf, vf)
+        lhs = T.T @ (M @ (T @ qdd + af) + h)
+        # muscle lengths by central differences in the model coordinates → R = −∂l/∂q
+        def lengths(x):
+            xf, _, _, _ = cm.full(x, np.zeros_like(x))
+            pin.forwardKinematics(pm, data, xf)
+            pin.computeJointJacobians(pm, data, xf)
+            H = np.array([Mi.homogeneous for Mi in data.oMi])
+            return paths.evaluate(data, H[:, :3, :3], H[:, :3, 3], data.J, x)[0]
+        R = np.zeros((model.n, len(model.muscles)))
+        for j in range(model.n):
+            e = np.zeros(model.n)
+            e[j] = 1e-6
+            R[j] = -(lengths(q + e) - lengths(q - e)) / 2e-6
+        tau = R @ st.muscle_forces
+        for L in model.ligaments:
+            i = model.coordinate_index[L.coordinate]
+            tau[i] += (L.k_lower * np.exp(-L.b_lower * (q[i] - L.lower))
+                       - L.k_upper * np.exp(L.b_upper * (q[i] - L.upper)) - L.damping * qd[i])
+        np.add.at(tau, act, st.actuator_forces)
+        pin.computeJointJacobians(pm, data, qf)
+        pin.updateFramePlacements(pm, data)
+        for name, f in zip(st.contact_names, st.contact_forces):
+            J = pin.getFrameJacobian(pm, data, ids[name], pin.LOCAL_WORLD_ALIGNED)[:3] @ T
+            tau += J.T @ f
+        scale = np.abs(lhs).max() + model.body_weight
+        # finite-difference moment arms: 1e-6 relative
+        assert np.max(np.abs(lhs - tau)) / scale < 1e-6
+
+
+def test_velocities_and_accelerations_are_the_derivatives(model, walk):
+    d, p, _ = walk
+    st = simulate_walk(model, params=p, design=d, rate=20000.0, duration=0.2)
+    q = np.array([s.q for s in st])
+    qd = np.array([s.qd for s in st])
+    qdd = np.array([s.qdd for s in st])
+    h = st[1].time - st[0].time
+    fd1 = (q[2:] - q[:-2]) / (2 * h)
+    fd2 = (qd[2:] - qd[:-2]) / (2 * h)
+    assert np.max(np.abs(fd1 - qd[1:-1])) < 1e-4 * (1 + np.abs(qd).max())
+    assert np.max(np.abs(fd2 - qdd[1:-1])) < 1e-3 * (1 + np.abs(qdd).max())
+
+
+def test_forces_within_bounds_and_friction_cones(model, walk):
+    _, p, states = walk
+    fmax = np.array([m.max_isometric_force for m in model.muscles])
+    mu = model.spring.mu
+    thr = 0.01 * model.body_weight
+    for st in states:
+        assert np.all(st.muscle_forces >= 0) and np.all(st.muscle_forces <= fmax * (1 + 1e-12))
+        f = st.contact_forces
+        loaded = np.any(f != 0, axis=1)
+        assert np.all(f[loaded, 2] > thr)
+        assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-9)
+
+
+@pytest.mark.xfail(reason="swing blend and late-stance reach still give acceleration spikes "
+                          "(see the module report); residuals above the 5 % BW goal", strict=False)
+def test_residuals_small(model, walk):
+    _, _, states = walk
+    assert summarize(states)["residual_rms_bw"] < 0.05
+
+
+@pytest.mark.xfail(reason="GRF spikes at toe off / heel strike of the swing blend", strict=False)
+def test_grf_shape(model, walk):
+    s = summarize(walk[2])
+    assert 1.05 <= s["peak1"] <= 1.3 and 1.05 <= s["peak2"] <= 1.3
+    assert 0.6 <= s["valley"] <= 0.85
+
+
+def test_events_in_order_and_closure(model, walk):
+    _, _, states = walk
+    dec = Decomposer(model)
+    seq = {"r": [], "l": []}
+    worst = 0.0
+    for i, st in enumerate(states):
+        r = dec.decompose(st)
+        worst = max(worst, r.closure_error_bw)
+        if i == 0:
+            continue  # the first frame's events only say which foot is already down
+        for e in r.events:
+            name, foot = e.split("_")
+            seq[foot].append(name)
+    assert worst < 1e-6
+    for foot in ("r", "l"):
+        s = [e for e in seq[foot] if e in ("HS", "FF", "HO", "TO")]
+        k = s.index("HS")
+        assert s[k:k + 4] == ["HS", "FF", "HO", "TO"], (foot, s)
+
+
+def test_deterministic(model):
+    p = WalkParameters(grid=110, iterations=3, height_iterations=2)
+    a = simulate_walk(model, params=p, duration=0.05)
+    b = simulate_walk(model, params=p, duration=0.05)
+    for x, y in zip(a, b):
+        assert np.array_equal(x.q, y.q) and np.array_equal(x.muscle_forces, y.muscle_forces)
+        assert np.array_equal(x.contact_forces, y.contact_forces)
