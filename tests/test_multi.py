@@ -1,7 +1,8 @@
 """Many trials (gait_support.multi): a batch on a dask.distributed LocalCluster of 2 worker
 processes on loopback. The orchestration (failures kept per trial, re-run skips, half-written
 outputs, progress, summary tables) is tested with fake per-trial functions; the real decomposition
-on small bags cut from the bundled simulated walk, against the single-input command."""
+on small bags cut from the bundled simulated walk (tests/walk.py's synthetic walk while
+bags/normal_walk.mcap is absent), against the single-input command."""
 from __future__ import annotations
 
 import csv
@@ -300,9 +301,12 @@ def test_the_model_cache_builds_once_per_spec():
 def trials(tmp_path_factory):
     """A folder of small trials (three good ones, a cut one, three bad ones) and the
     single-input command's outputs for the ones it can read."""
-    if not WALK.exists():  # test_graph fails on it; no need to fail twice
-        pytest.skip(f"{WALK} is missing (gait-support simulate --output {WALK})")
-    states = list(bag.read_states(WALK))
+    if WALK.exists():
+        states = list(bag.read_states(WALK))
+    else:  # until the bundled walk is committed (test_graph fails on its absence)
+        from walk import walk_states
+        from gait_support.model import load_model
+        states = walk_states(load_model("default"), duration=2.4)
     n = len(states)
     assert n >= 60
     root = tmp_path_factory.mktemp("multi")
@@ -330,6 +334,7 @@ def _support(path):
     return [(lay.names, fr) for lay, fr in bag.read_support(path)]
 
 
+@pytest.mark.slow
 def test_a_batch_gives_the_single_input_commands_numbers(client, trials, tmp_path):
     src, single = trials
     out = tmp_path / "out"
@@ -396,6 +401,7 @@ def test_a_batch_gives_the_single_input_commands_numbers(client, trials, tmp_pat
                 assert a == b or (isinstance(a, float) and math.isnan(a) and math.isnan(b)), c
 
 
+@pytest.mark.slow
 def test_the_command_line_runs_a_batch_with_progress(trials, tmp_path, capsys):
     src, single = trials
     out = tmp_path / "out"
