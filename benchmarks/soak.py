@@ -277,6 +277,7 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
         raise SystemExit(f"soak: replay did not start:\n{procs['replay'].log.read_text()}")
     sampler = Sampler(procs)
     t0 = time.monotonic()
+    cpu0 = psutil.cpu_times()
     next_print = t0 + 60
     try:
         while time.monotonic() - t0 < duration:
@@ -292,14 +293,19 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
                 next_print += 60
             time.sleep(1.0)
         sampler.sample()
+        cpu1 = psutil.cpu_times()
     finally:
         codes = {"replay": stop(procs["replay"])}
         time.sleep(2.0)  # the decomposition and the logger take what is in flight
         codes["decomposition"] = stop(procs["decomposition"])
         time.sleep(1.0)
         codes["logger"] = stop(procs["logger"], timeout=60)
+    busy = sum(cpu1) - sum(cpu0)
     res = {"duration_s": duration, "rate_hz": rate_hz, "source": src, "exit_codes": codes,
-           "nodes": sampler.report(t0)}
+           "nodes": sampler.report(t0), "cpus": psutil.cpu_count(),
+           # the whole machine (other users' jobs too): how much of its CPU was left
+           "machine_idle_percent": 100.0 * (cpu1.idle - cpu0.idle) / busy if busy else 0.0,
+           "load_average": os.getloadavg()}
     res.update(_counts_from_logs(log_dir))
     res["mcap"] = check_mcap(mcap)
     pub = res.get("replay_published") or 0
@@ -333,6 +339,8 @@ def print_report(r: dict):
         print(f"  {k:14s} CPU {v['cpu_percent']:5.1f} %  RSS {v['rss_start_mb']:.1f} → "
               f"{v['rss_end_mb']:.1f} MB (growth {v['rss_growth_mb']:+.1f} MB, "
               f"{v['rss_slope_mb_per_min']:+.2f} MB/min, max {v['rss_max_mb']:.1f})")
+    print(f"  machine: {r['cpus']} CPUs, {r['machine_idle_percent']:.0f} % idle during the run, "
+          f"load average {' '.join(f'{x:.1f}' for x in r['load_average'])}")
     print(f"  exit codes {r['exit_codes']}")
 
 

@@ -118,3 +118,37 @@ def test_the_fastdds_profile_names_loopback_only():
     assert addrs == {"127.0.0.1"}, addrs
     assert "multicastLocatorList" not in text and "239." not in text
     assert os.path.basename(str(fastdds_profile())) == "fastdds_localhost.xml"
+
+
+def test_the_documented_viewer_command_listens_on_loopback_only(tmp_path):
+    """`rerun --bind 127.0.0.1 --serve-web ...` (README): gRPC and web viewer on 127.0.0.1 only
+    (without --bind the Rerun CLI listens on every interface)."""
+    import socket
+    import subprocess
+    import psutil
+    import rerun_cli
+    exe = Path(rerun_cli.__file__).parent / "rerun"
+    if not exe.exists():
+        pytest.skip("no rerun CLI in the venv")
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    env = dict(os.environ, HOME=str(tmp_path))  # its first run writes ~/.config/rerun
+    p = subprocess.Popen([str(exe), "--bind", "127.0.0.1", "--serve-web", "--web-viewer-port",
+                          str(ports[0]), "--port", str(ports[1])], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        listening = []
+        for _ in range(100):
+            listening = [c for c in psutil.Process(p.pid).net_connections("inet")
+                         if c.status == psutil.CONN_LISTEN]
+            if len(listening) >= 2:
+                break
+            time.sleep(0.1)
+        assert {c.laddr.port for c in listening} >= set(ports), listening
+        assert all(c.laddr.ip in ("127.0.0.1", "::1") for c in listening), listening
+    finally:
+        p.kill()
+        p.wait(timeout=10)
