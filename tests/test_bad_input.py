@@ -152,3 +152,37 @@ def test_a_truncated_bag_replays_every_recoverable_state(tmp_path):
     assert counts[T.STATE] == len(recoverable) == res.states
     assert counts[T.SUPPORT] == len(recoverable)
     print(f"{src.name} cut at 60 %: {len(recoverable)} of {full} states recovered and replayed")
+
+
+def test_an_unexpected_error_on_a_state_is_counted_and_the_node_goes_on(ros_session_env):
+    """Whatever a state makes the engine raise (here a RuntimeError, as a bug would), the node
+    drops that state with a reason, logs the traceback once, and decomposes the next one."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from gait_support.nodes.decomposition import _node_class
+    from gait_support import messages as M
+    from gait_support_msgs.msg import GaitState
+    from graph_helpers import walk_states
+    states = walk_states(duration=0.05, rate=200.0)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = _node_class()()
+        real = node.dec.decompose
+        calls = {"n": 0}
+
+        def flaky(st, status=0):
+            calls["n"] += 1
+            if calls["n"] % 3 == 2:
+                raise RuntimeError("engine bug")
+            return real(st, status=status)
+
+        node.dec.decompose = flaky
+        for s in states:
+            node.on_state(M.fill_ros_msg(GaitState(), M.state_to_fields(s)), None)
+        n = len(states)
+        bad = sum(1 for k in range(1, n + 1) if k % 3 == 2)
+        assert node.received == n and node.rejected == bad and node.published == n - bad
+        assert node.last_error == "internal error: RuntimeError: engine bug"
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

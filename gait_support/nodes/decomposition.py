@@ -245,16 +245,26 @@ def _node_class():
                 self._reject(str(e))
                 return
             except Exception as e:  # noqa: BLE001 - a state must never stop the node
-                if not self._internal_logged:
-                    self.get_logger().error("unexpected error on a state (dropped; the node goes "
-                                            f"on):\n{traceback.format_exc()}")
-                    self._internal_logged = True
-                self._reject(f"internal error: {type(e).__name__}: {e}")
+                self._internal_error(e)
                 return
             if self._last_t is not None:
                 self._dt = t - self._last_t if self._dt is None else min(self._dt, t - self._last_t)
             self._last_t = t
             self._gap = False
+            try:
+                self._publish(res, st, t)
+            except Exception as e:  # noqa: BLE001 - a frame that cannot be sent is dropped
+                self._internal_error(e)
+            self._maybe_finish()
+
+        def _internal_error(self, e: Exception) -> None:
+            if not self._internal_logged:
+                self.get_logger().error("unexpected error on a state (dropped; the node goes "
+                                        f"on):\n{traceback.format_exc()}")
+                self._internal_logged = True
+            self._reject(f"internal error: {type(e).__name__}: {e}")
+
+        def _publish(self, res, st, t) -> None:
             lay = res.layout
             if lay.layout_id != self.layout_id:
                 self.pub_layout.publish(fill_ros_msg(SupportLayout(),
@@ -266,9 +276,12 @@ def _node_class():
             self.published += 1
             if self._group_index and (t - self._last_group_t >= self._groups_dt - 1e-9
                                       or t < self._last_group_t):
-                self._publish_groups(res)
                 self._last_group_t = t
-            self._maybe_finish()
+                try:
+                    self._publish_groups(res)
+                except Exception as e:  # noqa: BLE001 - the frame itself went out
+                    self._reject_log.warning(f"groups not published: {type(e).__name__}: {e}",
+                                             key="groups")
 
         def _maybe_finish(self):
             # stop_after counts every state handled, published or rejected
