@@ -166,6 +166,24 @@ def _poly_eval(c, s):
     return sum(c[k] * s ** k for k in range(6))
 
 
+def _decay(s, tau):
+    """(1 − S(s/τ)) for s ≥ 0: 1 with zero 1st and 2nd derivatives at 0, exactly 0 from τ on."""
+    return 1.0 - _smoothstep(s / tau)
+
+
+def _swing_correction(s, h, y0, y1, tau_v, tau_a):
+    """Swing-leg offset from the normative curve at s ∈ [0, h] after toe off that meets the stance
+    solution's offset y0 = (value, velocity, acceleration) at s = 0 and y1 at s = h (C²): the values
+    are joined by a quintic smooth step over the whole swing, the velocity and acceleration
+    mismatches decay within τ_v and τ_a of each end (their Taylor terms times 1 − S(s/τ)), so a large
+    stance-side acceleration is not carried into a large excursion in mid swing."""
+    S = _smoothstep(s / h)
+    r = h - s
+    return ((1 - S) * y0[0] + S * y1[0]
+            + _decay(s, tau_v) * s * y0[1] - _decay(r, tau_v) * r * y1[1]
+            + _decay(s, tau_a) * 0.5 * s * s * y0[2] + _decay(r, tau_a) * 0.5 * r * r * y1[2])
+
+
 # --------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------
@@ -186,9 +204,11 @@ class WalkParameters:
                          (0.10, 1.10), (0.13, 1.15), (0.17, 1.07), (0.22, 0.90), (0.29, None),
                          (0.36, 0.84), (0.42, 0.99), (0.47, 1.12), (0.50, 1.13), (0.52, 0.95),
                          (0.54, 0.66), (0.56, 0.36), (0.58, 0.14), (0.60, 0.0))
-    min_knee_flexion: float = 10.0  # deg, the most the stance knee straightens (reach margin)
+    min_knee_flexion: float = 20.0  # deg, the most the stance knee straightens (reach margin)
     grid: int = 330  # samples per cycle of the kinematic design
-    swing_blend: float = 0.10  # of the cycle: stance design → normative swing, each end
+    swing_blend: float = 0.10  # (unused) of the cycle: stance design → normative swing
+    swing_tau_v: float = 0.10  # of the cycle: the stance velocity offset decays into the swing
+    swing_tau_a: float = 0.05  # of the cycle: the stance acceleration offset decays
     iterations: int = 12
     height_iterations: int = 8  # the mean height is adapted in the first passes only
     f_min: float = 0.012  # BW, least vertical force of a loaded point
@@ -815,33 +835,21 @@ class WalkDesign:
                 Q[i, idx] = sol[j][idx]
                 mask[i] = True
             self.stance_mask[s] = mask
-            # swing: the stance design continued past toe off (the forefoot pivot carried along
-            # with the pelvis and lifted, from zero velocity and acceleration) blended into the
-            # normative swing; and the same before the next heel strike
-            tau = p.swing_blend * self.T
+            # swing: the normative curve plus a quintic Hermite correction that meets the stance
+            # solution (value, velocity, acceleration: exact IK solves, 5-point stencils) at toe
+            # off and at the next heel strike; C² and bounded by construction
             sw = np.nonzero(~mask)[0]
-            tsw = t_to + np.mod(ts[sw] - t_to, self.T)
-            order = np.argsort(tsw)
-            sw, tsw = sw[order], tsw[order]
-            self._mtp_guess.pop(s, None)
-            warm = warm_to
-            for i, t in zip(sw, tsw):
-                if t - t_to >= tau:
-                    break
-                q = self._carried_solve(t, s, 0, t_to, tau, 0.04, self._base_q(t), warm)
-                warm = q[ik_idx].copy()
-                S = _smoothstep((t - t_to) / tau)
-                Q[i, idx] = (1 - S) * q[idx] + S * self.q_normative(t)[idx]
-            self._mtp_guess.pop(s, None)
-            warm = warm_hs
-            t_hs1 = t_hs + self.T
-            for i, t in zip(sw[::-1], tsw[::-1]):
-                if t_hs1 - t >= tau:
-                    break
-                q = self._carried_solve(t, s, 1, t_hs1, tau, 0.04, self._base_q(t), warm)
-                warm = q[ik_idx].copy()
-                S = _smoothstep((t_hs1 - t) / tau)
-                Q[i, idx] = (1 - S) * q[idx] + S * self.q_normative(t)[idx]
+            if len(sw):
+                t_hs1 = t_hs + self.T
+                self._mtp_guess.pop(s, None)
+                y0 = self._boundary(t_to, s, 0, warm_to)
+                self._mtp_guess.pop(s, None)
+                y1 = self._boundary(t_hs1, s, 1, warm_hs)
+                tsw = t_to + np.mod(ts[sw] - t_to, self.T)
+                for i, t in zip(sw, tsw):
+                    Q[i, idx] = self.q_normative(t)[idx] + _swing_correction(
+                        t - t_to, t_hs1 - t_to, y0, y1, p.swing_tau_v * self.T,
+                        p.swing_tau_a * self.T)
         return Q
 
     def fit(self, ts, Q):
