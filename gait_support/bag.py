@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import io
 import logging
+import math
 import os
 import struct
 import time
@@ -35,12 +36,14 @@ from typing import Iterable, Iterator
 
 import yaml
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Header, Metadata, Schema
 from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 
 from . import __version__, topics as T
+from .errors import InputError
 from .messages import (contributions_from_msg, layout_from_msg, normalize_type, schema_text,
                        state_from_msg, state_to_fields, type_hash)
 
@@ -54,7 +57,7 @@ _INFINITE = {"sec": 9223372036, "nsec": 854775807}  # rmw's "infinite" duration,
 _REC = struct.Struct("<BQ")
 
 
-class BagError(Exception):
+class BagError(InputError):
     """A bag cannot be written or read; the message is one line and names the file."""
 
 
@@ -412,6 +415,14 @@ class BagReader:
         return out
 
     def _handle(self, opcode: int, body, want: set | None) -> Iterator[BagMessage]:
+        try:
+            yield from self._handle_record(opcode, body, want)
+        except (McapError, EOFError, UnicodeDecodeError, struct.error, ValueError) as e:
+            name = Opcode(opcode).name if opcode in {o.value for o in Opcode} else hex(opcode)
+            raise BagError(f"{self.path}: corrupt {name.lower()} record "
+                           f"({type(e).__name__}: {e})") from None
+
+    def _handle_record(self, opcode: int, body, want: set | None) -> Iterator[BagMessage]:
         if opcode == Opcode.MESSAGE:
             cid, seq, log_time, pub_time = struct.unpack_from("<HIQQ", body, 0)
             ch = self.channels.get(cid)
@@ -531,6 +542,9 @@ def write_states(path, states: Iterable, chunk_size: int = DEFAULT_CHUNK_SIZE) -
     with BagWriter(path, chunk_size=chunk_size, max_chunk_duration_s=None) as w:
         w.add_topic(T.STATE)
         for i, st in enumerate(states):
+            if st.stamp_ns is None and not (math.isfinite(st.time) and 0 <= st.time < 1e9):
+                raise BagError(f"{path}: state {i}: time {st.time!r} s cannot be a log time "
+                               "(finite, non-negative, below 1e9 s)")
             t = _state_log_time(st, i)
             w.write(T.STATE, state_to_fields(st), t, t)
             n += 1
@@ -539,8 +553,11 @@ def write_states(path, states: Iterable, chunk_size: int = DEFAULT_CHUNK_SIZE) -
 
 def read_states(path) -> Iterator:
     """The GaitStates of /gait_support/state of a bag, in file order."""
-    for _, msg, _ in read_messages(path, [T.STATE]):
-        yield state_from_msg(msg)
+    with BagReader(path) as r:
+        for m in r.raw_messages([T.STATE]):
+            if m.msgtype and normalize_type(m.msgtype) != T.GAIT_STATE:
+                raise BagError(f"{path}: {T.STATE} holds {m.msgtype}, not {T.GAIT_STATE}")
+            yield state_from_msg(r.decode(m))
 
 
 def read_support(path) -> Iterator[tuple]:

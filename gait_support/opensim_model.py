@@ -417,6 +417,8 @@ class _Doc:
         except expat.ExpatError as e:
             raise error_class(f"{path}:{e.lineno}:{e.offset + 1}: not well-formed XML: "
                               f"{expat.ErrorString(e.code)}") from None
+        except (LookupError, UnicodeError, ValueError) as e:  # e.g. an unknown encoding
+            raise error_class(f"{path}: cannot parse: {e}") from None
         except OSError as e:
             raise error_class(f"{path}: cannot read: {e.strerror}") from None
         if not root_holder:

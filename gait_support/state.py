@@ -94,7 +94,8 @@ class GaitState:
             if len(arr) > max_len:
                 raise StateError(f"{name}: {len(arr)} values, more than {max_len}")
         # one pass over every value: a NaN or inf anywhere makes the sum non-finite
-        total = sum(float(np.add.reduce(a, axis=None)) for _, a, _, _ in checks)
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = sum(float(np.add.reduce(a, axis=None)) for _, a, _, _ in checks)
         if not math.isfinite(total):
             for name, arr, _, _ in checks:
                 if not np.all(np.isfinite(arr)):

@@ -291,8 +291,6 @@ def test_mutated_bag_reads_cleanly_or_fails_with_a_bag_error(tmp_path, valid_bag
     only_project_errors(_replay_load, p)
 
 
-@pytest.mark.xfail(reason="bag.BagReader lets mcap's EndOfFile / UnicodeDecodeError out of a corrupt "
-                   "header, schema or channel record (see test_corrupt_header_record_*)", strict=False)
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(mutations())
 def test_mutated_bag_through_the_bag_module(tmp_path, valid_bag, ops):
@@ -453,25 +451,18 @@ def test_osim_with_a_number_replaced(tmp_path, osim_texts, data):
 
 
 # --------------------------------------------------------------------------------------------
-# Defects found by the tests above, in modules other than the nodes (one example each; strict:
-# once fixed these pass, and the marker must go)
+# Defects the tests above found in other modules, one example each (fixed)
 # --------------------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, reason="bag.py: a corrupt header record raises UnicodeDecodeError "
-                   "(mcap's reader), not BagError")
 def test_corrupt_header_record_is_a_bag_error(tmp_path, valid_bag):
     p = tmp_path / "m.mcap"
     p.write_bytes(mutate(valid_bag, [("repeat", 0.0, 29, b"", 1)]))
     only_project_errors(_read_bag, p)
 
 
-@pytest.mark.xfail(strict=True, reason="bag.py: BagError is not an InputError, so the CLI "
-                   "(decompose, report, view) prints a traceback for a bag that is no MCAP")
 def test_bag_error_is_an_input_error():
     assert issubclass(bag.BagError, InputError)
 
 
-@pytest.mark.xfail(strict=True, reason="bag.read_states: a bag whose state topic holds another type "
-                   "raises AttributeError from state_from_msg (the replay node checks the type)")
 def test_read_states_of_a_wrong_type_bag_is_a_bag_error(tmp_path):
     p = tmp_path / "wrong.mcap"
     with bag.BagWriter(p) as w:
@@ -480,8 +471,6 @@ def test_read_states_of_a_wrong_type_bag_is_a_bag_error(tmp_path):
     only_project_errors(_read_bag, p)
 
 
-@pytest.mark.xfail(strict=True, reason="opensim_model._Doc: an unknown encoding in the XML "
-                   "declaration raises LookupError, not ModelError/DataError")
 def test_xml_encoding_unknown_is_an_input_error(tmp_path):
     from gait_support.opensim_data import read_external_loads
     (tmp_path / "grf.mot").write_bytes(small_mot())
@@ -490,8 +479,6 @@ def test_xml_encoding_unknown_is_an_input_error(tmp_path):
     only_project_errors(read_external_loads, p)
 
 
-@pytest.mark.xfail(strict=True, reason="bag.write_states: a state without a stamp and a NaN or huge "
-                   "trial_time raises ValueError/OverflowError/struct.error for its log time")
 def test_write_states_of_a_state_with_nan_time(tmp_path):
     from gait_support import samples
     s = samples.gait_state(0)
