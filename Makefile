@@ -15,7 +15,7 @@ test: setup
 demo: setup
 	$(ROSENV) $(VENV)/bin/gait-support demo --output out/demo
 
-bench:
+bench: setup
 	$(ROSENV) $(PY) benchmarks/run.py
 
 clean:
