@@ -204,9 +204,12 @@ class WalkParameters:
                          (0.10, 1.10), (0.13, 1.15), (0.17, 1.07), (0.22, 0.90), (0.29, None),
                          (0.36, 0.84), (0.42, 0.99), (0.47, 1.12), (0.50, 1.13), (0.52, 0.95),
                          (0.54, 0.66), (0.56, 0.36), (0.58, 0.14), (0.60, 0.0))
-    min_knee_flexion: float = 20.0  # deg, the most the stance knee straightens (reach margin)
+    min_knee_flexion: float = 25.0  # deg, the most the stance knee straightens (reach margin)
     grid: int = 330  # samples per cycle of the kinematic design
     swing_blend: float = 0.10  # (unused) of the cycle: stance design → normative swing
+    max_heel_rise: float = 40.0  # deg, the hindfoot's largest toe-down pitch in late stance
+    heel_rise_softness: float = 4.0  # deg
+    heel_rise_span: float = 0.32  # of the cycle (0: the normative foot pitch, floored)
     swing_tau_v: float = 0.10  # of the cycle: the stance velocity offset decays into the swing
     swing_tau_a: float = 0.05  # of the cycle: the stance acceleration offset decays
     iterations: int = 12
@@ -577,7 +580,16 @@ class WalkDesign:
             # smooth max(θ, 0): the heel rocker only lifts the toes
             th = eps * np.logaddexp(0.0, th / eps)
             return th * (1 - _smoothstep(ph / p.foot_flat)), "heel"
+        if p.heel_rise_span:
+            # designed heel rise: a quintic smooth step from heel off to max_heel_rise, reached
+            # heel_rise_span after heel off (past toe off: the pitch rate is small at toe off)
+            x = (ph - p.heel_off) / p.heel_rise_span
+            return -np.deg2rad(p.max_heel_rise) * _smoothstep(x), "met"
         th = -eps * np.logaddexp(0.0, -th / eps)  # smooth min(θ, 0): the forefoot rocker lifts the heel
+        # the heel rises at most max_heel_rise (smooth floor)
+        lo, e2 = -np.deg2rad(p.max_heel_rise), np.deg2rad(p.heel_rise_softness)
+        th = lo + e2 * np.logaddexp(0.0, (th - lo) / e2)
+        th -= lo + e2 * np.logaddexp(0.0, -lo / e2)  # (zero stays zero)
         return th * _smoothstep((ph - p.heel_off) / (p.stance - p.heel_off)), "met"
 
     def _theta_n(self, t, s):
