@@ -48,6 +48,8 @@ Errors: a malformed file raises a one-line :class:`~.model.ModelError`
 """
 from __future__ import annotations
 
+import bisect
+
 import dataclasses
 import math
 import os
@@ -115,6 +117,8 @@ class Constant:
         self.value = float(value)
 
     def __call__(self, x, nu: int = 0):
+        if isinstance(x, (float, int)):
+            return self.value if nu == 0 else 0.0
         x = np.asarray(x, float)
         return _out(x, np.full(x.shape, self.value if nu == 0 else 0.0))
 
@@ -131,6 +135,8 @@ class LinearFunction:
         return self.slope == 1.0 and self.intercept == 0.0
 
     def __call__(self, x, nu: int = 0):
+        if isinstance(x, (float, int)):
+            return self.slope * x + self.intercept if nu == 0 else (self.slope if nu == 1 else 0.0)
         x = np.asarray(x, float)
         if nu == 0:
             v = self.slope * x + self.intercept
@@ -161,8 +167,32 @@ class SimmSpline:
             raise ValueError("x not strictly increasing")
         self.x, self.y = x, y
         self.b, self.c, self.d = _fmm_coefficients(x, y)
+        # plain lists for the scalar path (per-frame evaluation: numpy on one value costs ~20×)
+        self._lx, self._ly = x.tolist(), y.tolist()
+        self._lb, self._lc, self._ld = self.b.tolist(), self.c.tolist(), self.d.tolist()
+
+    def _scalar(self, t: float, nu: int) -> float:
+        X = self._lx
+        n = len(X)
+        if t < X[0] or t > X[-1]:  # linear extrapolation with the end slope
+            i = 0 if t < X[0] else n - 1
+            if nu == 0:
+                return self._ly[i] + (t - X[i]) * self._lb[i]
+            return self._lb[i] if nu == 1 else 0.0
+        k = min(max(bisect.bisect_right(X, t) - 1, 0), n - 2)
+        dx = t - X[k]
+        b, c, d = self._lb[k], self._lc[k], self._ld[k]
+        if nu == 0:
+            return self._ly[k] + dx * (b + dx * (c + dx * d))
+        if nu == 1:
+            return b + dx * (2.0 * c + 3.0 * dx * d)
+        if nu == 2:
+            return 2.0 * c + 6.0 * dx * d
+        return 6.0 * d if nu == 3 else 0.0
 
     def __call__(self, x, nu: int = 0):
+        if isinstance(x, (float, int)):
+            return self._scalar(float(x), nu)
         xa = np.asarray(x, float)
         t = np.atleast_1d(xa)
         X, Y, b, c, d = self.x, self.y, self.b, self.c, self.d
@@ -1118,6 +1148,11 @@ class _Clamped:
         self.f, self.lo, self.hi = f, float(lo), float(hi)
 
     def __call__(self, x, nu: int = 0):
+        if isinstance(x, (float, int)):
+            x = float(x)
+            if nu == 0:
+                return self.f(min(max(x, self.lo), self.hi), 0)
+            return self.f(x, nu) if self.lo <= x <= self.hi else 0.0
         xa = np.asarray(x, float)
         xc = np.clip(xa, self.lo, self.hi)
         if nu == 0:
