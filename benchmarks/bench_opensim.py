@@ -25,8 +25,8 @@ import numpy as np  # noqa: E402
 
 
 def _paths_breakdown(dec, model, states, reps=10):
-    """CPU µs per frame (minimum of ``reps``) of MusclePaths.geometry (lengths, moment arms) and of its per-muscle
-    Python path for muscles with conditional points, at the trial's kinematics."""
+    """CPU µs per frame (minimum of ``reps``) of MusclePaths.geometry (lengths and moment arms of
+    every muscle, conditional and moving points included) at the trial's kinematics."""
     import pinocchio as pin
     pm = model.pin_model
     data = pm.createData()
@@ -37,16 +37,10 @@ def _paths_breakdown(dec, model, states, reps=10):
         pin.computeJointJacobians(pm, data)
         H = np.array([M.homogeneous for M in data.oMi])
         pre.append((data.J.copy(), H[:, :3, :3].copy(), H[:, :3, 3].copy(), s.q))
-    nm = len(model.muscles)
 
     def geo():
         for J, R, t, q in pre:
             dec.paths.geometry(None, R, t, J, q)
-
-    def cplx():
-        for J, R, t, q in pre:
-            dec.paths._complex(R, t, J, q, np.zeros(nm), np.zeros((nm, pm.nv)),
-                               np.zeros((nm, model.n)))
 
     def med(f):  # the minimum over repetitions: the least disturbed by other jobs
         ts = []
@@ -55,9 +49,9 @@ def _paths_breakdown(dec, model, states, reps=10):
             f()
             ts.append(time.process_time() - c0)
         return 1e6 * float(np.min(ts)) / len(pre)
-    return {"ours_muscles_with_conditional_points": len(dec.paths.complex),
-            "ours_cpu_us_per_frame_muscle_paths": med(geo),
-            "ours_cpu_us_per_frame_conditional_point_muscles": med(cplx)}
+    return {"ours_conditional_path_points": int(len(dec.paths.cond_idx)),
+            "ours_moving_path_points": len(dec.paths.moving),
+            "ours_cpu_us_per_frame_muscle_paths": med(geo)}
 
 
 def main():
