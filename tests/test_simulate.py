@@ -1,8 +1,12 @@
 """The simulated walk (gait_support.simulate): equations of motion, derivatives, force bounds,
 contact, GRF shape, gait events, decomposition closure, determinism.
 
-One walk per session (module fixture); the design takes a while, so the module is marked slow.
+One walk per module (fixture, the default 200 Hz walk: ~6 s); the shape and physics checks run on
+it, determinism on two short coarse walks, and the committed bags/normal_walk.mcap is checked to be
+this walk (when present). The whole module takes ~15 s.
 """
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -10,7 +14,7 @@ import pytest
 from gait_support.decomposition import Decomposer
 from gait_support.simulate import WalkDesign, WalkParameters, simulate_walk, summarize
 
-pytestmark = pytest.mark.slow
+BAG = Path(__file__).resolve().parents[1] / "bags" / "normal_walk.mcap"
 
 
 @pytest.fixture(scope="module")
@@ -83,15 +87,50 @@ def test_equations_of_motion_hold_to_round_off(model, walk):
 
 def test_velocities_and_accelerations_are_the_derivatives(model, walk):
     d, p, _ = walk
-    st = simulate_walk(model, params=p, design=d, rate=20000.0, duration=0.2)
-    q = np.array([s.q for s in st])
-    qd = np.array([s.qd for s in st])
-    qdd = np.array([s.qdd for s in st])
-    h = st[1].time - st[0].time
+    t = -0.02 + np.arange(4001) / 20000.0 * 1.25  # over the whole window, 16 kHz
+    q, qd, qdd = d.evaluate(t)
+    h = t[1] - t[0]
     fd1 = (q[2:] - q[:-2]) / (2 * h)
     fd2 = (qd[2:] - qd[:-2]) / (2 * h)
     assert np.max(np.abs(fd1 - qd[1:-1])) < 1e-4 * (1 + np.abs(qd).max())
     assert np.max(np.abs(fd2 - qdd[1:-1])) < 1e-3 * (1 + np.abs(qdd).max())
+
+
+def test_accelerations_bounded(model, walk):
+    """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s²; leg joints
+    below 700 rad/s² (the swing joins at toe off / heel strike still reach ~630 rad/s² at the
+    knee; the physiological goal of ~150 rad/s² is the xfail below)."""
+    _, _, states = walk
+    qdd = np.abs(np.array([s.qdd for s in states]))
+    names = model.coordinates
+    trans = [names.index(n) for n in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
+    trunk = [i for i, n in enumerate(names) if n.startswith(("pelvis_", "lumbar_")) and i not in trans]
+    legs = [i for i in range(model.n) if i not in trans and i not in trunk]
+    assert qdd[:, trans].max() < 15.0
+    assert qdd[:, trunk].max() < 30.0
+    assert qdd[:, legs].max() < 700.0
+
+
+@pytest.mark.xfail(reason="stance knee/ankle at heel strike and the swing join after toe off "
+                          "reach 350-630 rad/s² (see the module docstring)", strict=False)
+def test_accelerations_physiological(model, walk):
+    _, _, states = walk
+    qdd = np.abs(np.array([s.qdd for s in states]))
+    assert qdd.max() < 150.0
+
+
+def test_stance_feet_on_the_ground(model, walk):
+    """Loaded points are on the ground (z = 0) and do not slip; no point is far below it."""
+    _, _, states = walk
+    pos = np.array([s.contact_positions for s in states])
+    f = np.array([s.contact_forces for s in states])
+    loaded = np.any(f != 0, axis=2)
+    assert np.abs(pos[..., 2][loaded]).max() < 1e-6
+    both = loaded[1:] & loaded[:-1]
+    slip = np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both]
+    assert slip.max() < 1e-6
+    # unloaded (swing) points: the late-swing heel dips a few mm (documented in simulate.py)
+    assert pos[..., 2][~loaded].min() > -0.006
 
 
 def test_forces_within_bounds_and_friction_cones(model, walk):
@@ -107,18 +146,29 @@ def test_forces_within_bounds_and_friction_cones(model, walk):
         assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-9)
 
 
-@pytest.mark.xfail(reason="swing blend and late-stance reach still give acceleration spikes "
-                          "(see the module report); residuals above the 5 % BW goal", strict=False)
 def test_residuals_small(model, walk):
     _, _, states = walk
     assert summarize(states)["residual_rms_bw"] < 0.05
 
 
-@pytest.mark.xfail(reason="GRF spikes at toe off / heel strike of the swing blend", strict=False)
 def test_grf_shape(model, walk):
     s = summarize(walk[2])
-    assert 1.05 <= s["peak1"] <= 1.3 and 1.05 <= s["peak2"] <= 1.3
-    assert 0.6 <= s["valley"] <= 0.85
+    assert 1.1 <= s["peak1"] <= 1.2 and 1.1 <= s["peak2"] <= 1.2
+    assert 0.7 <= s["valley"] <= 0.85
+    BW = model.body_weight
+    total = np.array([st.contact_forces[:, 2].sum() for st in walk[2]]) / BW
+    assert total.max() < 1.25  # no spikes in double support either
+    # smooth: no frame-to-frame jump of the total vertical GRF above 0.1 BW at 200 Hz
+    assert np.abs(np.diff(total)).max() < 0.1
+
+
+def test_timing(model, walk):
+    _, p, states = walk
+    assert p.cycle_time == pytest.approx(1.1) and p.speed == pytest.approx(1.3)
+    assert states[1].time - states[0].time == pytest.approx(1 / 200.0)
+    i, j = model.coordinate_index["pelvis_tx"], 220  # one cycle later (periodic design)
+    assert abs(states[j].q[i] - states[0].q[i]) / 1.1 == pytest.approx(1.3, rel=1e-6)
+    assert np.allclose(states[j].q[i + 1:], states[0].q[i + 1:], atol=1e-9)
 
 
 def test_events_in_order_and_closure(model, walk):
@@ -148,3 +198,17 @@ def test_deterministic(model):
     for x, y in zip(a, b):
         assert np.array_equal(x.q, y.q) and np.array_equal(x.muscle_forces, y.muscle_forces)
         assert np.array_equal(x.contact_forces, y.contact_forces)
+
+
+@pytest.mark.skipif(not BAG.exists(), reason="bags/normal_walk.mcap not made")
+def test_bundled_bag_is_this_walk(model, walk):
+    """bags/normal_walk.mcap is ``gait-support simulate`` of the current code and model (remake it
+    with ``gait-support simulate --output bags/normal_walk.mcap`` when this fails)."""
+    from gait_support.bag import read_states
+    bag = list(read_states(BAG))
+    states = walk[2]
+    assert len(bag) == len(states)
+    for a, b in zip(bag[::10], states[::10]):
+        assert a.time == pytest.approx(b.time, abs=1e-9)
+        assert np.allclose(a.q, b.q, atol=1e-9) and np.allclose(a.qdd, b.qdd, atol=1e-6)
+        assert np.allclose(a.contact_forces, b.contact_forces, atol=1e-3 * model.body_weight)
