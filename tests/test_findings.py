@@ -1,0 +1,60 @@
+"""The seed's hard facts on the bundled simulated walk, decomposed by the batch tool."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gait_support import bag
+from gait_support.batch import decompose_stream
+from gait_support.decomposition import Decomposer
+from gait_support.findings import check
+from gait_support.model import load_model
+from gait_support.summary import collect, stances
+
+BAG = Path(__file__).resolve().parent.parent / "bags" / "normal_walk.mcap"
+
+
+@pytest.fixture(scope="module")
+def series():
+    if not BAG.exists():
+        pytest.fail(f"{BAG} is missing: the bundled simulated walk must be committed")
+    dec = Decomposer(load_model("default"))
+    return collect(decompose_stream(bag.read_states(BAG), dec))
+
+
+def test_superposition_closes_on_every_frame(series):
+    """Seed §3: summing inertial, centrifugal, gravity and muscle terms gives the GRF."""
+    assert series.closure.max() < 1e-9 * series.layout.body_weight
+
+
+def test_each_foot_has_a_complete_stance(series):
+    for foot in "rl":
+        st = stances(series, foot)
+        assert st, foot
+        s = st[0]
+        assert s["HS"] < s["CTO"] < s["HO"] < s["TO"]
+
+
+def test_gravity_stays_below_half_body_weight(series):
+    """Seed §4: the skeleton's resistance to gravity is below 1/2 BW throughout stance (unlike the
+    Appendix A pendulum, whose staff carries 1 BW when vertical)."""
+    for foot in "rl":
+        g = series.group(foot, kind="gravity")
+        assert 0.0 < g.max() < 0.5 * series.layout.body_weight
+
+
+def test_centrifugal_forces_are_small_and_reduce_support(series):
+    bw = series.layout.body_weight
+    for foot in "rl":
+        s = stances(series, foot)[0]
+        w = (series.time >= s["HS"]) & (series.time <= s["TO"])
+        v = series.group(foot, kind="velocity")[w]
+        assert v.mean() < 0 and np.abs(v).max() < 0.15 * bw
+
+
+def test_findings_report_every_statement_with_a_number(series):
+    fs = check(series, "r")
+    assert len(fs) == 10
+    assert all(f.value for f in fs)
+    by = {f.statement.split(":")[0]: f for f in fs}
+    assert by["HS→FF"].met  # the dorsiflexors before foot-flat
