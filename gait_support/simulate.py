@@ -200,10 +200,10 @@ class WalkParameters:
     # single-foot vertical GRF in BW at phases (fractions): the classic double hump
     # (phase, BW); the valley value (None) is solved so that the cycle's mean GRF is 1 BW. The two
     # feet's curves overlap in double support to ~1.15 BW (the COM turns upward there).
-    grf_points: tuple = ((0.0, 0.0), (0.02, 0.20), (0.04, 0.50), (0.06, 0.80), (0.08, 1.00),
-                         (0.10, 1.10), (0.13, 1.15), (0.17, 1.07), (0.22, 0.90), (0.29, None),
-                         (0.36, 0.84), (0.42, 0.99), (0.47, 1.12), (0.50, 1.13), (0.52, 0.95),
-                         (0.54, 0.66), (0.56, 0.36), (0.58, 0.14), (0.60, 0.0))
+    grf_points: tuple = ((0.0, 0.0), (0.02, 0.20), (0.04, 0.50), (0.06, 0.82), (0.08, 1.03),
+                         (0.10, 1.13), (0.13, 1.18), (0.17, 1.09), (0.22, 0.86), (0.29, None),
+                         (0.36, 0.80), (0.42, 0.98), (0.47, 1.14), (0.50, 1.16), (0.52, 0.97),
+                         (0.54, 0.67), (0.56, 0.37), (0.58, 0.14), (0.60, 0.0))
     min_knee_flexion: float = 25.0  # deg, the most the stance knee straightens (reach margin)
     grid: int = 330  # samples per cycle of the kinematic design
     swing_blend: float = 0.10  # (unused) of the cycle: stance design → normative swing
