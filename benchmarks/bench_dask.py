@@ -1,6 +1,7 @@
 """Batch decomposition on a Dask LocalCluster: speed-up from 1 to N workers (benchmarks/DASK.md).
 
-    .venv/bin/python benchmarks/bench_dask.py [--copies 8] [--workers 1 2] [--walk bags/normal_walk.mcap]
+    .venv/bin/python benchmarks/bench_dask.py [--copies 8] [--workers 1 2] [--repeat 3]
+                                              [--walk bags/normal_walk.mcap]
     .venv/bin/python benchmarks/run.py dask          # the same with the defaults
 
 K copies of the walk are decomposed: once with the single-input command in a loop in this
@@ -12,6 +13,7 @@ the command line costs). Also the round trip of an empty task (scheduler overhea
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import statistics
@@ -45,16 +47,14 @@ def _cpu() -> float:
     return t.user + t.system
 
 
-def serial(inputs, out: Path) -> float:
+def serial(inputs, out: Path) -> None:
     """Today's path: the single-input command for each input, one after the other."""
     from gait_support.cli import main as cli_main
     import contextlib
     import io
-    t0 = time.perf_counter()
     for p in inputs:
         with contextlib.redirect_stdout(io.StringIO()):
             assert cli_main(["decompose", str(p), "-o", str(out / f"{p.stem}.support.mcap")]) == 0
-    return time.perf_counter() - t0
 
 
 def batch(src: Path, out: Path, workers: int) -> dict:
@@ -82,10 +82,10 @@ def batch(src: Path, out: Path, workers: int) -> dict:
     return {"start_s": t1 - t0, "batch_s": t2 - t1, "total_s": t3 - t0, "rtt_ms": rtt * 1e3,
             "trial_s": statistics.median(secs), "frames": res.frames,
             "fps": res.frames / (t2 - t1), "worker_cpu_s": cpu, "client_cpu_s": me,
-            "others_cpu_s": busy - cpu - me, "steal_s": steal}
+            "others_cpu_s": busy - cpu - me, "steal_s": steal, "load": os.getloadavg()[0]}
 
 
-def run(copies: int = 8, workers=(1, 2), walk: Path = WALK) -> dict:
+def run(copies: int = 8, workers=(1, 2), walk: Path = WALK, repeat: int = 1) -> dict:
     if not Path(walk).exists():
         raise SystemExit(f"{walk}: missing (make it with: gait-support simulate -o {walk})")
     res = {"cores": len(os.sched_getaffinity(0)), "copies": copies,
@@ -97,12 +97,22 @@ def run(copies: int = 8, workers=(1, 2), walk: Path = WALK) -> dict:
             shutil.copy(walk, src / f"walk_{i:02d}.mcap")
         inputs = sorted(src.glob("*.mcap"))
         (Path(d) / "serial").mkdir()
-        c0 = _cpu()
-        res["serial single-input loop [s]"] = serial(inputs, Path(d) / "serial")
-        res["serial single-input loop CPU [s]"] = _cpu() - c0
         base = None
+        best = {}
+        for _ in range(repeat):  # interleaved, the fastest of each kept: others share the machine
+            c0, t0 = _cpu(), time.perf_counter()
+            serial(inputs, Path(d) / "serial")
+            t = time.perf_counter() - t0
+            if t < res.get("serial single-input loop [s]", math.inf):
+                res["serial single-input loop [s]"] = t
+                res["serial single-input loop CPU [s]"] = _cpu() - c0
+            for n in workers:
+                b = batch(src, Path(d) / f"out{n}", n)
+                if n not in best or b["total_s"] < best[n]["total_s"]:
+                    best[n] = b
+        res["repeats (fastest kept)"] = repeat
         for n in workers:
-            b = batch(src, Path(d) / f"out{n}", n)
+            b = best[n]
             res[f"{n} workers: cluster start [s]"] = b["start_s"]
             res[f"{n} workers: batch on running cluster [s]"] = b["batch_s"]
             res[f"{n} workers: command total [s]"] = b["total_s"]
@@ -113,7 +123,7 @@ def run(copies: int = 8, workers=(1, 2), walk: Path = WALK) -> dict:
             res[f"{n} workers: client+scheduler CPU in the batch [s]"] = b["client_cpu_s"]
             res[f"{n} workers: other processes' CPU in the batch [s]"] = b["others_cpu_s"]
             res[f"{n} workers: CPU stolen by the hypervisor [s]"] = b["steal_s"]
-            res[f"{n} workers: load average after"] = os.getloadavg()[0]
+            res[f"{n} workers: load average after"] = b["load"]
             res["frames per trial"] = b["frames"] // copies
             if base is None:
                 base = b
@@ -132,7 +142,8 @@ if __name__ == "__main__":
     ap.add_argument("--copies", type=int, default=8)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--walk", default=str(WALK))
+    ap.add_argument("--repeat", type=int, default=1)
     a = ap.parse_args()
-    for k, v in run(a.copies, a.workers, Path(a.walk)).items():
+    for k, v in run(a.copies, a.workers, Path(a.walk), a.repeat).items():
         print(f"  {k:50s} {v:12.3f}" if isinstance(v, float) else f"  {k:50s} {v}")
     sys.exit(0)
