@@ -200,7 +200,7 @@ def _decay(s, tau):
     return 1.0 - _smoothstep(s / tau)
 
 
-def _swing_correction(s, h, y0, y1, tau_v, tau_a):
+def _swing_correction(s, h, y0, y1, tau_v, tau_a, tau_v1=None, tau_a1=None):
     """Swing-leg offset from the normative curve at s ∈ [0, h] after toe off that meets the stance
     solution's offset y0 = (value, velocity, acceleration) at s = 0 and y1 at s = h (C²): the values
     are joined by a quintic smooth step over the whole swing, the velocity and acceleration
@@ -208,9 +208,11 @@ def _swing_correction(s, h, y0, y1, tau_v, tau_a):
     stance-side acceleration is not carried into a large excursion in mid swing."""
     S = _smoothstep(s / h)
     r = h - s
+    tau_v1 = tau_v if tau_v1 is None else tau_v1
+    tau_a1 = tau_a if tau_a1 is None else tau_a1
     return ((1 - S) * y0[0] + S * y1[0]
-            + _decay(s, tau_v) * s * y0[1] - _decay(r, tau_v) * r * y1[1]
-            + _decay(s, tau_a) * 0.5 * s * s * y0[2] + _decay(r, tau_a) * 0.5 * r * r * y1[2])
+            + _decay(s, tau_v) * s * y0[1] - _decay(r, tau_v1) * r * y1[1]
+            + _decay(s, tau_a) * 0.5 * s * s * y0[2] + _decay(r, tau_a1) * 0.5 * r * r * y1[2])
 
 
 # --------------------------------------------------------------------------------------------
@@ -239,8 +241,12 @@ class WalkParameters:
     max_heel_rise: float = 40.0  # deg, the hindfoot's largest toe-down pitch in late stance
     heel_rise_softness: float = 4.0  # deg
     heel_rise_span: float = 0.32  # of the cycle (0: the normative foot pitch, floored)
-    swing_tau_v: float = 0.10  # of the cycle: the stance velocity offset decays into the swing
-    swing_tau_a: float = 0.05  # of the cycle: the stance acceleration offset decays
+    swing_tau_v: float = 0.20  # of the cycle: the stance velocity offset decays after toe off
+    swing_tau_a: float = 0.10  # of the cycle: the stance acceleration offset decays after toe off
+    swing_tau_v_hs: float = 0.08  # of the cycle: the same before heel strike
+    swing_tau_a_hs: float = 0.04
+    swing_knee_lift: float = 10.0  # deg, extra knee flexion in early swing (toe clearance)
+    swing_lift_span: float = 0.30  # of the cycle, from toe off
     iterations: int = 12
     height_iterations: int = 8  # the mean height is adapted in the first passes only
     f_min: float = 0.012  # BW, least vertical force of a loaded point
@@ -887,10 +893,16 @@ class WalkDesign:
                 self._mtp_guess.pop(s, None)
                 y1 = self._boundary(t_hs1, s, 1, warm_hs)
                 tsw = t_to + np.mod(ts[sw] - t_to, self.T)
+                ik_knee = self.idx[("knee", s)]
                 for i, t in zip(sw, tsw):
                     Q[i, idx] = self.q_normative(t)[idx] + _swing_correction(
                         t - t_to, t_hs1 - t_to, y0, y1, p.swing_tau_v * self.T,
-                        p.swing_tau_a * self.T)
+                        p.swing_tau_a * self.T, p.swing_tau_v_hs * self.T,
+                        p.swing_tau_a_hs * self.T)
+                    # toe clearance in early swing: extra knee flexion, a C² bump from toe off
+                    x = np.clip((t - t_to) / (p.swing_lift_span * self.T), 0.0, 1.0)
+                    Q[i, ik_knee] += (self.sign[("knee", s)] * np.deg2rad(p.swing_knee_lift)
+                                      * 64.0 * x ** 3 * (1 - x) ** 3)
         return Q
 
     def fit(self, ts, Q):

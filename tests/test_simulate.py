@@ -98,7 +98,7 @@ def test_velocities_and_accelerations_are_the_derivatives(model, walk):
 
 def test_accelerations_bounded(model, walk):
     """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s²; leg joints
-    below 700 rad/s² (the swing joins at toe off / heel strike still reach ~630 rad/s² at the
+    below 700 rad/s² (heel strike and the swing join after toe off still reach ~690 rad/s² at the
     knee; the physiological goal of ~150 rad/s² is the xfail below)."""
     _, _, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
@@ -129,8 +129,8 @@ def test_stance_feet_on_the_ground(model, walk):
     both = loaded[1:] & loaded[:-1]
     slip = np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both]
     assert slip.max() < 1e-6
-    # unloaded (swing) points: the late-swing heel dips a few mm (documented in simulate.py)
-    assert pos[..., 2][~loaded].min() > -0.006
+    # unloaded (swing) points: the late-swing heel dips < 0.3 mm (documented in simulate.py)
+    assert pos[..., 2][~loaded].min() > -0.001
 
 
 def test_forces_within_bounds_and_friction_cones(model, walk):
