@@ -139,7 +139,8 @@ def expand_inputs(args) -> list[str]:
 
 def cmd_decompose_many(a) -> int:
     """``gait-support decompose`` with several inputs (the branch cli.cmd_decompose takes)."""
-    params = Params(model=a.model, threshold_bw=a.threshold_bw, regularization=a.regularization,
+    params = Params(model=a.model, actuators=getattr(a, "actuators", None),
+                    threshold_bw=a.threshold_bw, regularization=a.regularization,
                     contact_model=a.contact_model)
     res = run_batch(a.input, a.output, params, csv_dir=a.csv, summary=a.summary, force=a.force,
                     scheduler=a.scheduler, workers=a.workers)
@@ -154,6 +155,7 @@ def cmd_decompose_many(a) -> int:
 class Params:
     """What a trial's result depends on besides its input."""
     model: str = "default"
+    actuators: str | None = None  # an .osim model's CMC actuators (residuals, reserves)
     threshold_bw: float = 0.01
     regularization: float = 0.0
     contact_model: str = "points"
@@ -267,11 +269,24 @@ def _unlink(*paths) -> None:
                 pass
 
 
-def _partial(path: str) -> str:
+def _partial(path: str, tag: str) -> str:
+    """Where this attempt writes ``path`` until it is whole: ``.partial/<tag>/`` beside it (a
+    folder per attempt: a trial still running from an interrupted batch never shares it)."""
     p = Path(path)
-    d = p.parent / PARTIAL_DIR
+    d = p.parent / PARTIAL_DIR / tag
     d.mkdir(parents=True, exist_ok=True)
     return str(d / p.name)
+
+
+def _drop_partial(*paths) -> None:
+    for p in paths:
+        if p:
+            _unlink(p)
+            for d in (Path(p).parent, Path(p).parent.parent):  # the attempt's folder, .partial
+                try:
+                    d.rmdir()
+                except OSError:
+                    pass
 
 
 def _one_line(e: BaseException, trial: Trial) -> str:
@@ -301,8 +316,9 @@ def run_trial(trial: Trial, params: Params, fn: Callable | None = None) -> dict:
         if not os.path.isfile(trial.path):
             raise TrialError(f"{trial.input}: not a file")
         _unlink(trial.done, trial.mcap, trial.csv)
-        pm = _partial(trial.mcap)
-        pc = _partial(trial.csv) if trial.csv else None
+        tag = f"{trial.stem}-{os.getpid()}-{os.urandom(4).hex()}"
+        pm = _partial(trial.mcap, tag)
+        pc = _partial(trial.csv, tag) if trial.csv else None
         res = fn(trial, params, pm, pc, _Reporter(trial.input))
         row.update(res)
         if not row["status"]:
@@ -311,13 +327,15 @@ def run_trial(trial: Trial, params: Params, fn: Callable | None = None) -> dict:
         os.replace(pm, trial.mcap)
         if pc:
             os.replace(pc, trial.csv)
+        _drop_partial(pm, pc)
         pm = pc = None
         _write_sidecar(trial, params, st, row)
     except Exception as e:  # noqa: BLE001  every failure of one trial is that trial's row
         row = empty_row(trial)
         row.update(status="failed", error=_one_line(e, trial), output="",
                    worker=_worker_address(), seconds=time.perf_counter() - t0)
-        _unlink(pm, pc, trial.mcap, trial.csv, trial.done)
+        _drop_partial(pm, pc)
+        _unlink(trial.mcap, trial.csv, trial.done)
     row.pop("_rejected", None)
     return row
 
@@ -341,15 +359,15 @@ def _model_key(spec: str) -> tuple:
         return (p,)
 
 
-def get_model(spec: str):
+def get_model(spec: str, actuators: str | None = None):
     """The model of ``spec``, built once per process (per worker) and kept."""
     global MODEL_BUILDS
-    key = _model_key(spec)
+    key = (_model_key(spec), actuators)
     with _MODEL_LOCK:
         m = _MODELS.get(key)
         if m is None:
             from .model import load_model
-            m = load_model(spec)
+            m = load_model(spec, actuators)
             _MODELS[key] = m
             MODEL_BUILDS += 1
     return m
@@ -410,7 +428,7 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
     from .messages import contributions_to_fields, layout_to_fields
     from .topics import LAYOUT as LAYOUT_TOPIC, STATE, SUPPORT as SUPPORT_TOPIC
 
-    model = get_model(params.model)
+    model = get_model(params.model, params.actuators)
     dec = Decomposer(model, threshold_bw=params.threshold_bw,
                      regularization=params.regularization, contact_model=params.contact_model)
     stats = BatchStats()
@@ -800,25 +818,34 @@ def run_batch(inputs, output, params: Params | None = None, *, csv_dir=None, sum
     prog.start()
     t0 = time.perf_counter()
     n_workers = 0
-    try:
-        if todo:
-            with cluster_client(client, scheduler, workers, len(todo)) as cl:
-                n_workers = _n_workers(cl)
-                _run_on(cl, trials, todo, params, trial_fn, rows, prog)
-    finally:
-        prog.close()
-        seconds = time.perf_counter() - t0
+    started = False
+
+    def finish():
         for i, t in enumerate(trials):
             if rows[i] is None:
                 rows[i] = empty_row(t)
-                rows[i].update(status="failed", error=f"{t.input}: not run (batch interrupted)",
-                               output="")
+                rows[i].update(status="failed", output="",
+                               error=f"{t.input}: not run (batch interrupted)")
         write_summary(rows, summary_path)
-        for d in {out_dir, Path(csv_dir) if csv_dir else out_dir}:
-            try:
-                (d / PARTIAL_DIR).rmdir()
-            except OSError:
-                pass
+        _rmdir_partial(out_dir, csv_dir)
+
+    try:
+        if todo:
+            with cluster_client(client, scheduler, workers, len(todo)) as cl:
+                started = True
+                n_workers = _n_workers(cl)
+                _run_on(cl, trials, todo, params, trial_fn, rows, prog)
+    except BaseException:
+        # interrupted (Ctrl-C): the summary of what was done; no cluster: nothing to summarize
+        if started:
+            finish()
+        else:
+            _rmdir_partial(out_dir, csv_dir)
+        raise
+    finally:
+        prog.close()
+    seconds = time.perf_counter() - t0
+    finish()
     res = BatchResult(rows=rows, summary=summary_path, seconds=seconds, workers=n_workers)
     for r in rows:
         res.counts[r["status"]] = res.counts.get(r["status"], 0) + 1
@@ -828,6 +855,14 @@ def run_batch(inputs, output, params: Params | None = None, *, csv_dir=None, sum
             res.frames += int(r["frames"])
     res.failed = res.counts.get("failed", 0)
     return res
+
+
+def _rmdir_partial(out_dir, csv_dir) -> None:
+    for d in {Path(out_dir), Path(csv_dir) if csv_dir else Path(out_dir)}:
+        try:
+            (d / PARTIAL_DIR).rmdir()
+        except OSError:
+            pass
 
 
 def _run_on(client, trials, todo, params, trial_fn, rows, prog) -> None:
