@@ -26,7 +26,9 @@ def graph_run(tmp_path_factory):
         pytest.fail(f"{BAG} is missing: the bundled simulated walk must be committed")
     out = tmp_path_factory.mktemp("graph")
     before = {p.pid for p in psutil.Process().children(recursive=True)}
-    res = run_graph(BAG, out, rate=2.0, quiet=True, timeout_s=240)
+    # a domain of its own: a node another test left running must not count as a subscriber
+    from conftest import claim_domain_id
+    res = run_graph(BAG, out, rate=2.0, quiet=True, timeout_s=240, domain_id=claim_domain_id())
     left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before]
     return res, left
 
