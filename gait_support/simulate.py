@@ -240,6 +240,7 @@ class WalkParameters:
     swing_blend: float = 0.10  # (unused) of the cycle: stance design → normative swing
     max_heel_rise: float = 40.0  # deg, the hindfoot's largest toe-down pitch in late stance
     heel_rise_softness: float = 4.0  # deg
+    heel_rocker_lead: float = 0.08  # of the cycle (0: the normative pitch blended from heel strike)
     heel_rise_span: float = 0.32  # of the cycle (0: the normative foot pitch, floored)
     swing_tau_v: float = 0.20  # of the cycle: the stance velocity offset decays after toe off
     swing_tau_a: float = 0.10  # of the cycle: the stance acceleration offset decays after toe off
@@ -612,6 +613,14 @@ class WalkDesign:
         th = self._theta_n(t, s)
         eps = np.deg2rad(1.0)
         if ph < 0.5 * (p.foot_flat + p.heel_off):
+            if p.heel_rocker_lead:
+                # designed heel rocker: the normative pitch at heel strike, lowered to flat by a
+                # quintic step that starts heel_rocker_lead before heel strike (in late swing)
+                th0 = self._theta_n((0.5 if s == "l" else 0.0) * self.T, s)
+                th0 = eps * np.logaddexp(0.0, th0 / eps)
+                span = p.foot_flat + p.heel_rocker_lead
+                th0 /= 1 - _smoothstep(p.heel_rocker_lead / span)
+                return th0 * (1 - _smoothstep((ph + p.heel_rocker_lead) / span)), "heel"
             # smooth max(θ, 0): the heel rocker only lifts the toes
             th = eps * np.logaddexp(0.0, th / eps)
             return th * (1 - _smoothstep(ph / p.foot_flat)), "heel"
