@@ -17,19 +17,23 @@ Route (deterministic; no random numbers anywhere):
 2. **Feet on the ground.** Each stance foot follows the three rockers of Perry & Burnfield (2010):
    heel rocker (the hindfoot turns about the line through its two heel points, which stay fixed),
    foot flat (hindfoot fixed), forefoot rocker (the hindfoot turns about the line through its two
-   metatarsal points; the toes stay on the ground through the MTP joint). The heel-rocker pitch is
-   the normative one (from the normative angles' forward kinematics) blended to zero with a quintic
-   smooth step between heel strike and foot flat; the heel rise is designed: a quintic smooth step
-   from 0 at heel off to ``max_heel_rise`` (40°) ``heel_rise_span`` (0.32 of the cycle) later, i.e.
-   ~38° at toe off (the MTP, which keeps the toe point on the ground, then extends ~40°, where the
-   MTP ligament still gives < 45 N m). The pose is C² everywhere and loaded points never slip. The
-   stance leg (hip 3, knee, ankle, subtalar) is solved exactly (Newton) from the pelvis pose and the
-   foot pose. The swing leg is the normative curve plus an offset that meets the stance solution
-   (value, velocity, acceleration from exact IK solves and 5-point stencils) at toe off and at the
-   next heel strike (C²): the value offsets are joined by a quintic smooth step over the whole
-   swing, the velocity and acceleration mismatches decay within ``swing_tau_v`` / ``swing_tau_a``
-   of each end (:func:`_swing_correction`; a quintic Hermite over the whole swing overshot by
-   > 200° at the knee, and the earlier IK of a carried foot could not reach its targets).
+   metatarsal points; the toes stay on the ground through the MTP joint). Both pitches are
+   designed quintic smooth steps: the heel rocker lowers the normative heel-strike pitch (from the
+   normative angles' forward kinematics) to flat at foot flat, starting ``heel_rocker_lead`` (8 %
+   of the cycle) before heel strike; the heel rise goes from 0 at heel off to ``max_heel_rise``
+   (40°) ``heel_rise_span`` (0.32 of the cycle) later, i.e. ~38° at toe off (the MTP, which keeps
+   the toe point on the ground, then extends ~40°, where the MTP ligament still gives < 50 N m).
+   The pose is C² everywhere and loaded points never slip. The stance leg (hip 3, knee, ankle,
+   subtalar) is solved exactly (Newton) from the pelvis pose and the foot pose. The swing leg is
+   the normative curve plus an offset that meets the stance solution (value, velocity,
+   acceleration from exact IK solves and 5-point stencils) at toe off and at the next heel strike
+   (C²): the value offsets are joined by a quintic smooth step over the whole swing, the velocity
+   and acceleration mismatches decay within ``swing_tau_v`` / ``swing_tau_a`` (0.20 / 0.10 of the
+   cycle) after toe off and ``swing_tau_v_hs`` / ``swing_tau_a_hs`` (0.08 / 0.04) before heel
+   strike (:func:`_swing_correction`), plus a C² bump of ``swing_knee_lift`` (10°) extra knee
+   flexion over the first 0.3 of the cycle of swing for toe clearance. (A quintic Hermite over
+   the whole swing overshot by > 200° at the knee; the earlier IK of a foot carried with the pelvis
+   could not reach its targets: the 9 BW spikes.)
 3. **Centre of mass from the ground-reaction force.** The total vertical GRF is designed as the sum
    of the two feet's classic double-hump curve (peaks ~1.15 BW, valley ~0.7 BW, mean over the cycle
    exactly 1 BW); the vertical COM path is its double integral (periodic). The horizontal COM path is
@@ -59,25 +63,26 @@ metatarsal-off phase; the MTP ligament's moment in late stance is taken by the m
 
 **The bundled walk** ``bags/normal_walk.mcap`` was made with
 ``.venv/bin/gait-support simulate --output bags/normal_walk.mcap`` (defaults: default model,
-1.3 m/s, 1.1 s cycle, 200 Hz, 251 states over 1.25 s from just before right heel strike; 6–15 s on
-one core, the design ~5 s of it). Its numbers (right foot; ``summarize`` and the actuators):
+1.3 m/s, 1.1 s cycle, 200 Hz, 251 states over 1.25 s from just before right heel strike; 5–15 s on
+one core, most of it the design). Its numbers (right foot; ``summarize`` and the actuators):
 vertical GRF peaks 1.18 / 1.17 BW, mid-stance valley 0.80 BW, total GRF ≤ 1.19 BW with at most
-0.03 BW change per frame; pelvis residual RMS 1.6 % BW (largest: pelvis_rotation 122 N m,
-pelvis_tx 45 N just after the other foot's toe off); largest reserves hip flexion 282 N m (early
-swing, just after toe off), hip rotation 75, hip adduction 53, mtp 43 (late stance / early swing,
-the MTP ligament), subtalar 42, knee 21, ankle 14 N m; loaded points within 1e-7 m of the ground
-and not slipping; decomposition closure ~1e-14 BW. ``gait-support check-findings`` on it: 4 of
-the seed's 10 statements met (DF before FF; gravity < 0.5 BW; centrifugal small and negative;
+0.03 BW change per frame; pelvis residual RMS 1.04 % BW (largest: pelvis_rotation 66 N m,
+pelvis_tx/ty 19 N, just after the other foot's toe off); largest reserves hip flexion 75 N m
+(early swing), hip rotation 49, mtp 46 (late stance / early swing: the MTP ligament, the toe
+point being unloaded), subtalar 40, hip adduction 25, knee 12, ankle 9 N m; loaded points within
+1e-7 m of the ground and not slipping, swing points at most 0.1 mm below it; decomposition
+closure ~1e-14 BW. ``gait-support check-findings`` on it: 5 of the seed's 10 statements met (DF
+before FF; GMAX+VAS+GMEDP make the first peak; gravity < 0.5 BW; centrifugal small and negative;
 contralateral ≤ 15 %).
 
-Known shortfalls (design, not numerics): |q̈| peaks at 650 rad/s² (knee), 420 (ankle), 356 (hip
-flexion), 210 (mtp) — at heel strike (the heel rocker's pitch blended to flat in 8 % of the
-cycle) and in early swing (the stance knee at toe off is still ~30° and extending relative to the
-normative, so the swing offset removes ~10 rad/s within 0.11 s; hence the hip-flexion reserve);
-pelvis translations stay < 8 m/s². The stance knee is held ≥ 25° (``min_knee_flexion``: nearer
-to straight, the IK of a near-singular knee gave > 1000 rad/s² at heel strike), so mid-stance is
-crouched (~40°, normative ~5–15°) and the vasti carry mid-stance. The late-swing heel dips up to
-~2–4 mm below the ground (unloaded; the swing offset near heel strike).
+Known shortfalls (design, not numerics): |q̈| peaks at 544 rad/s² (knee), 287 (ankle), 243 (hip
+flexion), 152 (mtp), the rest < 85; pelvis translations < 8 m/s². The knee and hip peaks are in
+early swing: the stance knee at toe off (~30°) is still extending relative to the normative one
+(which flexes), and the swing offset removes that ~10 rad/s within 0.22 s. The stance knee is
+held ≥ 25° (``min_knee_flexion``: nearer to straight, the IK of a near-singular knee gave
+> 1000 rad/s² at heel strike), so mid-stance is crouched (~40°, normative ~5–15°) and the vasti
+carry mid-stance (the CTO→HO finding is not met). The toe point is never loaded (no
+metatarsal-off phase), so soleus/gastrocnemius late-stance findings are not met either.
 """
 from __future__ import annotations
 

@@ -98,7 +98,7 @@ def test_velocities_and_accelerations_are_the_derivatives(model, walk):
 
 def test_accelerations_bounded(model, walk):
     """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s²; leg joints
-    below 700 rad/s² (heel strike and the swing join after toe off still reach ~690 rad/s² at the
+    below 600 rad/s² (the swing join after toe off still reaches ~540 rad/s² at the
     knee; the physiological goal of ~150 rad/s² is the xfail below)."""
     _, _, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
@@ -108,11 +108,11 @@ def test_accelerations_bounded(model, walk):
     legs = [i for i in range(model.n) if i not in trans and i not in trunk]
     assert qdd[:, trans].max() < 15.0
     assert qdd[:, trunk].max() < 30.0
-    assert qdd[:, legs].max() < 700.0
+    assert qdd[:, legs].max() < 600.0
 
 
-@pytest.mark.xfail(reason="stance knee/ankle at heel strike and the swing join after toe off "
-                          "reach 350-630 rad/s² (see the module docstring)", strict=False)
+@pytest.mark.xfail(reason="the swing join after toe off (knee, hip) and heel strike (ankle) "
+                          "reach 240-540 rad/s² (see the module docstring)", strict=False)
 def test_accelerations_physiological(model, walk):
     _, _, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
@@ -129,7 +129,7 @@ def test_stance_feet_on_the_ground(model, walk):
     both = loaded[1:] & loaded[:-1]
     slip = np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both]
     assert slip.max() < 1e-6
-    # unloaded (swing) points: the late-swing heel dips < 0.3 mm (documented in simulate.py)
+    # unloaded (swing) points: the late-swing heel dips < 0.1 mm (documented in simulate.py)
     assert pos[..., 2][~loaded].min() > -0.001
 
 
