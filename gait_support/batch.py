@@ -99,3 +99,25 @@ class CsvWriter:
     def close(self):
         if self.fh is not sys.stdout:
             self.fh.close()
+
+
+def write_support(results: Iterable[FrameResult], out, csv: "CsvWriter | None" = None,
+                  each=None) -> None:
+    """Write results to an open bag.BagWriter: /gait_support/layout whenever the layout changes,
+    /gait_support/support per frame (log and publish time: the state's stamp, else its time);
+    and to ``csv``; ``each(result)`` after every frame."""
+    from .messages import contributions_to_fields, layout_to_fields
+    from .topics import LAYOUT, SUPPORT
+    out.add_topic(LAYOUT)
+    out.add_topic(SUPPORT)
+    layout_written = None
+    for r in results:
+        t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
+        if layout_written != r.layout.layout_id:
+            out.write(LAYOUT, layout_to_fields(r.layout, t_ns), t_ns, t_ns)
+            layout_written = r.layout.layout_id
+        out.write(SUPPORT, contributions_to_fields(r, t_ns), t_ns, t_ns)
+        if csv is not None:
+            csv.write(r)
+        if each is not None:
+            each(r)

@@ -53,10 +53,8 @@ def cmd_decompose(a) -> int:
         return multi.cmd_decompose_many(a)
     a.input = a.input[0]
     from . import bag
-    from .batch import BatchStats, CsvWriter, decompose_stream
+    from .batch import BatchStats, CsvWriter, decompose_stream, write_support
     from .decomposition import Decomposer
-    from .messages import contributions_to_fields, layout_to_fields
-    from .topics import LAYOUT as LAYOUT_TOPIC, SUPPORT as SUPPORT_TOPIC
 
     model = _model(a.model, a.actuators)
     dec = Decomposer(model, threshold_bw=a.threshold_bw, regularization=a.regularization,
@@ -70,18 +68,8 @@ def cmd_decompose(a) -> int:
 
     out = bag.BagWriter(a.output)
     try:
-        out.add_topic(LAYOUT_TOPIC)
-        out.add_topic(SUPPORT_TOPIC)
-        layout_written = None
-        for r in decompose_stream(bag.read_states(a.input), dec, stats, rejected):
-            t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
-            if layout_written != r.layout.layout_id:
-                out.write(LAYOUT_TOPIC, layout_to_fields(r.layout, t_ns), t_ns, t_ns)
-                layout_written = r.layout.layout_id
-            out.write(SUPPORT_TOPIC, contributions_to_fields(r, t_ns), t_ns, t_ns)
-            if csvw:
-                csvw.write(r)
-            prog.step()
+        write_support(decompose_stream(bag.read_states(a.input), dec, stats, rejected), out,
+                      csvw, lambda r: prog.step())
     finally:
         out.close()
         if csvw:

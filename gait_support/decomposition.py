@@ -55,6 +55,14 @@ class Layout:
     def index(self, name: str) -> int:
         return self.names.index(name)
 
+    def sums_by_group(self, values, side: str | None = None) -> dict:
+        """Sum per-contributor ``values`` by group, optionally for one side only."""
+        out: dict[str, float] = {}
+        for x, g, s in zip(values, self.groups, self.sides):
+            if side is None or s == side:
+                out[g] = out.get(g, 0.0) + float(x)
+        return out
+
     def mask(self, *, kind=None, group=None, side=None) -> np.ndarray:
         """Boolean mask of contributors matching every given attribute (each a str or a set)."""
         def ok(val, want):
@@ -107,12 +115,7 @@ class FrameResult:
 
     def by_group(self, values: np.ndarray | None = None, side: str | None = None) -> dict:
         """Sum ``values`` (default fz_total) by group, optionally for one side only."""
-        v = self.fz_total if values is None else values
-        out: dict[str, float] = {}
-        for x, g, s in zip(v, self.layout.groups, self.layout.sides):
-            if side is None or s == side:
-                out[g] = out.get(g, 0.0) + float(x)
-        return out
+        return self.layout.sums_by_group(self.fz_total if values is None else values, side)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

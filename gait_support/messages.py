@@ -399,12 +399,7 @@ class SupportFrame:
         """Sum ``values`` (default fz_total) by the layout's groups, optionally one side only."""
         if self.layout is None:
             raise ValueError("SupportFrame.by_group needs its layout")
-        v = self.fz_total if values is None else values
-        out: dict[str, float] = {}
-        for x, g, s in zip(v, self.layout.groups, self.layout.sides):
-            if side is None or s == side:
-                out[g] = out.get(g, 0.0) + float(x)
-        return out
+        return self.layout.sums_by_group(self.fz_total if values is None else values, side)
 
 
 def contributions_from_msg(msg, layout: Layout | None = None) -> SupportFrame:

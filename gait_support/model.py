@@ -259,7 +259,10 @@ def _composite(dofs: Sequence[Dof]):
     joints = []
     for d in dofs:
         axis = np.asarray(d.axis, float)
-        axis = axis / np.linalg.norm(axis)
+        norm = float(np.linalg.norm(axis)) if axis.shape == (3,) else 0.0
+        if not (np.isfinite(norm) and norm > 1e-12):
+            raise ModelError(f"dof {d.coordinate}: axis {tuple(d.axis)} is not a direction")
+        axis = axis / norm
         if d.kind == "revolute":
             joints.append(pin.JointModelRevoluteUnaligned(axis))
         elif d.kind == "prismatic":

@@ -423,10 +423,9 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
     """Decompose one input into ``mcap_path`` (and ``csv_path``) exactly as the single-input
     command does (cli.cmd_decompose's loop); return the summary row's values."""
     from . import bag, summary
-    from .batch import BatchStats, CsvWriter, decompose_stream
+    from .batch import BatchStats, CsvWriter, decompose_stream, write_support
     from .decomposition import Decomposer
-    from .messages import contributions_to_fields, layout_to_fields
-    from .topics import LAYOUT as LAYOUT_TOPIC, STATE, SUPPORT as SUPPORT_TOPIC
+    from .topics import STATE
 
     model = get_model(params.model, params.actuators)
     dec = Decomposer(model, threshold_bw=params.threshold_bw,
@@ -440,19 +439,11 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
             out = bag.BagWriter(mcap_path)
             csvw = CsvWriter(csv_path) if csv_path else None
             try:
-                out.add_topic(LAYOUT_TOPIC)
-                out.add_topic(SUPPORT_TOPIC)
-                layout_written = None
-                for r in decompose_stream(_states(reader, trial), dec, stats):
-                    t_ns = r.stamp_ns if r.stamp_ns is not None else int(round(r.time * 1e9))
-                    if layout_written != r.layout.layout_id:
-                        out.write(LAYOUT_TOPIC, layout_to_fields(r.layout, t_ns), t_ns, t_ns)
-                        layout_written = r.layout.layout_id
-                    out.write(SUPPORT_TOPIC, contributions_to_fields(r, t_ns), t_ns, t_ns)
-                    if csvw:
-                        csvw.write(r)
+                def each(r):
                     frames.append((r.layout, _Light(r)))
                     progress(1)
+                write_support(decompose_stream(_states(reader, trial), dec, stats), out, csvw,
+                              each)
             finally:
                 out.close()
                 if csvw:

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
+
 MAJOR = ("DF", "GMAX", "VAS", "GMEDA", "GMEDP", "SOL", "GAS", "HAMS", "RF", "ADM", "ILPSO",
          "ERCSPN")
 OTHERS = {"gravity": "gravity", "velocity": "velocity", "ligament": "ligaments",
@@ -53,7 +55,8 @@ def collect(frames) -> Series:
         rows.append((fr.time, fr.fz_right, fr.fz_left, fr.fz_total, fr.com_az, fr.fz_per_newton,
                      meas, fr.closure_error, tuple(fr.events)))
     if not rows:
-        raise ValueError("no support frames")
+        raise InputError("no support frames (no /gait_support/support messages with their "
+                         "/gait_support/layout)")
     t, fr_, fl, ft, ca, pn, me, cl, ev = zip(*rows)
     return Series(layout, np.array(t), np.array(fr_), np.array(fl), np.array(ft), np.array(ca),
                   np.array(pn), np.array(me), np.array(cl), list(ev))
