@@ -8,4 +8,6 @@
     threshold_bw: 0.01       # enforce contact points whose vertical force exceeds this × body weight
     regularization: 0.0      # δ of Eq. 6's ε = δ·λmax(A)²; 0 = the exact ε → 0⁺ limit
     publish_groups: true     # std_msgs/Float64 per muscle group on /gait_support/groups/*
-    stop_after: 0            # exit after this many frames (0: never)
+    groups_rate: 100.0       # Hz of trial time, at most, for the groups/* topics (only while subscribed)
+    drain_max: 50            # states taken from the queue per executor wake-up
+    stop_after: 0            # exit after this many states, decomposed or rejected (0: never)
