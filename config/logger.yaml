@@ -8,10 +8,7 @@
     rerun_connect: ""            # a Rerun viewer's gRPC URL, e.g. rerun+http://127.0.0.1:9876/proxy
     chunk_size: 524288           # bytes; at most one chunk (and 1 s, see bag.py) lost on kill -9
     flush_interval: 1.0          # s: a chunk is closed at least this often, even when idle
-    rerun_state_rate: 50.0       # Hz of wall time for the Rerun 3D view (states are decimated)
-    rerun_plot_rate: 0.0         # Hz of trial time for the Rerun plots (0: every frame)
     rerun_flush_timeout: 2.0     # s to wait for a Rerun viewer at shutdown
-    model: "default"             # the model of the states, for the Rerun 3D view
     drain_max: 50                # messages taken per executor wake-up
     stop_after: 0                # exit once this many states and frames are in (rejected ones count)
     # Rerun (rrd / rerun_connect): 3D view and plot rates
