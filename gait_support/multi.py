@@ -274,19 +274,25 @@ def _partial(path: str, tag: str) -> str:
     folder per attempt: a trial still running from an interrupted batch never shares it)."""
     p = Path(path)
     d = p.parent / PARTIAL_DIR / tag
-    d.mkdir(parents=True, exist_ok=True)
+    for attempt in range(5):  # the client may remove an empty .partial at the end of a batch
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            break
+        except FileNotFoundError:
+            if attempt == 4:
+                raise
     return str(d / p.name)
 
 
 def _drop_partial(*paths) -> None:
+    """Remove an attempt's files and its folder (not .partial itself: other trials use it)."""
     for p in paths:
         if p:
             _unlink(p)
-            for d in (Path(p).parent, Path(p).parent.parent):  # the attempt's folder, .partial
-                try:
-                    d.rmdir()
-                except OSError:
-                    pass
+            try:
+                Path(p).parent.rmdir()
+            except OSError:
+                pass
 
 
 def _one_line(e: BaseException, trial: Trial) -> str:

@@ -142,8 +142,8 @@ def test_a_failed_trial_is_reported_and_the_others_complete(client, tmp_path):
 def test_a_rerun_skips_complete_trials_and_force_redoes_them(client, tmp_path):
     src = _inputs(tmp_path / "in", {"a.mcap": 3, "b.mcap": 4, "bad.mcap": 1})
     out = tmp_path / "out"
-    multi.run_batch([str(src / "*.mcap")], out, client=client, trial_fn=fake_trial)
-    assert _calls(tmp_path) == ["a call", "b call", "bad call"]
+    res = multi.run_batch([str(src / "*.mcap")], out, client=client, trial_fn=fake_trial)
+    assert _calls(tmp_path) == ["a call", "b call", "bad call"], [r["error"] for r in res.rows]
     stamp = (out / "a.support.mcap").stat().st_mtime_ns
 
     res = multi.run_batch([str(src / "*.mcap")], out, client=client, trial_fn=fake_trial)
@@ -427,3 +427,36 @@ def test_the_command_line_runs_a_batch_with_progress(trials, tmp_path, capsys):
     for (ng, g), (nw, w) in zip(got, want):
         assert ng == nw and g.trial_time == w.trial_time
         np.testing.assert_array_equal(g.fz_total, w.fz_total)
+
+
+def test_a_batch_on_an_existing_cluster_by_its_address(client, tmp_path):
+    src = _inputs(tmp_path / "in", {"a.mcap": 3, "bad.mcap": 1})
+    address = client.scheduler_info()["address"]
+    res = multi.run_batch([str(src)], tmp_path / "out", scheduler=address, trial_fn=fake_trial)
+    rows = _by_input(res.rows)
+    assert (rows["a.mcap"]["status"], rows["bad.mcap"]["status"]) == ("done", "failed")
+    assert res.workers == 2
+    assert client.scheduler_info()["address"] == address  # the cluster is still there
+
+
+def test_an_interrupted_batch_leaves_a_summary_of_what_was_done(client, tmp_path):
+    class Stop(multi.BatchProgress):
+        def trial_done(self, row):
+            super().trial_done(row)
+            raise KeyboardInterrupt  # Ctrl-C after the first trial
+
+    import io
+    src = _inputs(tmp_path / "in", {"a.mcap": 900, "b.mcap": 2, "c.mcap": 2, "d.mcap": 2})
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        multi.run_batch([str(src)], out, client=client, trial_fn=fake_trial,
+                        progress=Stop(4, stream=io.StringIO()))
+    rows = multi.read_summary(out / "summary.csv")
+    assert len(rows) == 4
+    done = [r for r in rows if r["status"] == "done"]
+    assert len(done) >= 1
+    assert all(r["error"].endswith("not run (batch interrupted)") for r in rows
+               if r["status"] != "done")
+    res = multi.run_batch([str(src)], out, client=client, trial_fn=fake_trial)  # goes on
+    assert sum(r["reused"] for r in res.rows) >= len(done)  # trials that ran on count too
+    assert all(r["status"] == "done" for r in res.rows)
