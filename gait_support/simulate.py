@@ -181,20 +181,6 @@ def _smoothstep(x):
     return x * x * x * (10 - 15 * x + 6 * x * x)
 
 
-def _quintic_hermite(t0, t1, y0, y1):
-    """Coefficients of the quintic on [t0, t1] (in s = t − t0) with value, 1st, 2nd derivative
-    y0 = (p, v, a) at t0 and y1 at t1 (arrays of shape (3, n))."""
-    h = t1 - t0
-    p0, v0, a0 = y0
-    p1, v1, a1 = y1
-    c0, c1, c2 = p0, v0, a0 / 2
-    # solve for c3, c4, c5
-    A = np.array([[h ** 3, h ** 4, h ** 5], [3 * h ** 2, 4 * h ** 3, 5 * h ** 4],
-                  [6 * h, 12 * h ** 2, 20 * h ** 3]])
-    rhs = np.stack([p1 - (c0 + c1 * h + c2 * h * h), v1 - (c1 + 2 * c2 * h), a1 - 2 * c2])
-    c345 = np.linalg.solve(A, rhs)
-    return np.stack([c0, c1, c2, c345[0], c345[1], c345[2]])
-
 
 def _poly_eval(c, s):
     return sum(c[k] * s ** k for k in range(6))
@@ -242,7 +228,6 @@ class WalkParameters:
                          (0.54, 0.67), (0.56, 0.37), (0.58, 0.14), (0.60, 0.0))
     min_knee_flexion: float = 25.0  # deg, the most the stance knee straightens (reach margin)
     grid: int = 330  # samples per cycle of the kinematic design
-    swing_blend: float = 0.10  # (unused) of the cycle: stance design → normative swing
     max_heel_rise: float = 40.0  # deg, the hindfoot's largest toe-down pitch in late stance
     heel_rise_softness: float = 4.0  # deg
     heel_rocker_lead: float = 0.08  # of the cycle (0: the normative pitch blended from heel strike)
@@ -817,25 +802,6 @@ class WalkDesign:
             self._mtp_guess[s] = q[i] = self._stance_mtp(t, s, k, self._mtp_guess.get(s))
         return q
 
-    def _carried_solve(self, t, s, k, t_ref, tau, lift, q, warm):
-        """Stance k's foot design at time t, the foot carried along with the pelvis by the
-        fraction w = (|t − t_ref|/τ)³ of the pelvis displacement since t_ref (plus a lift)."""
-        ik_idx = [self.idx[(r, s)] for r in IK_ROLES if self.idx[(r, s)] is not None]
-        tgt, th = self.foot_target(t, s, k)
-        w = min(1.0, (abs(t - t_ref) / tau) ** 3)
-        shift = (self.pelvis_at(t) - self.pelvis_at(t_ref)) * w + np.array([0, 0, lift * w])
-        tgt = pin.SE3(tgt.rotation, tgt.translation + shift)
-        if warm is not None:
-            q[ik_idx] = warm
-        e0 = getattr(self, "ik_error", 0.0)
-        q = self.solve_leg(q, s, tgt, strict=False)
-        self.swing_error = max(self.swing_error, getattr(self, "ik_error", 0.0))
-        self.ik_error = e0
-        i = self.idx[("mtp", s)]
-        if i is not None:
-            self._mtp_guess[s] = q[i] = self._mtp_for(s, tgt, self._mtp_guess.get(s, self.mtp0[s])) \
-                if th < 0 else self.mtp0[s]
-        return q
 
     def _boundary(self, tb, s, k, warm, h=1e-3):
         """Leg coordinates minus normative: value, 1st, 2nd derivative of the (extended) stance k
