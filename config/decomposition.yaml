@@ -10,4 +10,5 @@
     publish_groups: true     # std_msgs/Float64 per muscle group on /gait_support/groups/*
     groups_rate: 100.0       # Hz of trial time, at most, for the groups/* topics (only while subscribed)
     drain_max: 50            # states taken from the queue per executor wake-up
+    wait_for_output: 2.0     # s: take states once a subscriber of the frames matched (or after this)
     stop_after: 0            # exit after this many states, decomposed or rejected (0: never)

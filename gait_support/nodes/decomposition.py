@@ -89,7 +89,15 @@ def _node_class():
             cb = self._on_state_and_drain if self.with_info else (
                 lambda msg: self.on_state(msg, None))
             self.drain_max = int(p("drain_max", 50).value)
-            self.sub = self.create_subscription(GaitState, T.STATE, cb, qos_profile(T.STATE))
+            # Take states only once the frames have somewhere to go: a frame published before a
+            # subscriber (the logger) has matched this new publisher is lost to it — and after a
+            # restart the first frame is the one flagged STATUS_AFTER_GAP. States sent meanwhile
+            # are counted as missed (sequence numbers) and the first one taken is flagged.
+            self.wait_for_output = float(p("wait_for_output", 2.0).value)
+            self.sub = None
+            self._sub_args = (GaitState, T.STATE, cb, qos_profile(T.STATE))
+            self._t_start = time.monotonic()
+            self._sub_timer = self.create_timer(0.02, self._maybe_subscribe)
             self.layout_id = None
             self._group_pubs = {}
             self._group_index = None
@@ -159,6 +167,14 @@ def _node_class():
                 if "measured" in self._listened:
                     msg.data = float(res.measured[2])
                     self._group_pubs["measured"].publish(msg)
+
+        def _maybe_subscribe(self):
+            waited = time.monotonic() - self._t_start
+            if self.pub_support.get_subscription_count() == 0 and waited < self.wait_for_output:
+                return
+            self._sub_timer.cancel()
+            self.destroy_timer(self._sub_timer)
+            self.sub = self.create_subscription(*self._sub_args)
 
         # -- states ----------------------------------------------------------------------------
         def _check_sequence(self, info) -> None:
