@@ -27,7 +27,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dpotrf as _dpotrf, dpotrs as _dpotrs, dpstrf as _dpstrf
 
-from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE, VELOCITY, Model)
+from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE, VELOCITY,
+                    LigamentTorques, Model)
 from .state import GaitState, StateError
 
 EVENTS = ("HS", "FF", "HO", "MO", "TO")
@@ -537,10 +538,7 @@ class Decomposer:
             sides=tuple(m.side for m in model.muscles) + ("",) * na + ("",) * 5,
         )
         # ligaments: vectorized parameters
-        L = model.ligaments
-        self._lig_idx = np.array([model.coordinate_index[x.coordinate] for x in L], dtype=int)
-        self._lig = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper, x.damping]
-                              for x in L]).reshape(-1, 7)
+        self._ligament_torque = LigamentTorques(model.ligaments, model.coordinate_index, model.n)
         self._act_idx = np.array([model.coordinate_index[a.coordinate] for a in model.actuators],
                                  dtype=int)
 
@@ -801,12 +799,3 @@ class Decomposer:
             if c.foot == foot:
                 return c.body
         return f"calcn_{foot}"
-
-    def _ligament_torque(self, q, qd) -> np.ndarray:
-        tau = np.zeros(self.model.n)
-        if len(self._lig_idx):
-            x, xd = q[self._lig_idx], qd[self._lig_idx]
-            lo, hi, kl, bl, ku, bu, c = self._lig.T
-            t = kl * np.exp(-bl * (x - lo)) - ku * np.exp(bu * (x - hi)) - c * xd
-            np.add.at(tau, self._lig_idx, t)
-        return tau

@@ -99,6 +99,25 @@ class Ligament:
     damping: float = 0.0  # N m s/rad
 
 
+class LigamentTorques:
+    """Γ(q, q̇) of Eq. 1 for all of a model's ligaments at once (the :class:`Ligament` law)."""
+
+    def __init__(self, ligaments: Sequence[Ligament], coordinate_index: dict, n: int):
+        self.n = n
+        self.idx = np.array([coordinate_index[x.coordinate] for x in ligaments], dtype=int)
+        self.par = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper,
+                              x.damping] for x in ligaments], float).reshape(-1, 7)
+
+    def __call__(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        tau = np.zeros(self.n)
+        if len(self.idx):
+            x, xd = q[self.idx], qd[self.idx]
+            lo, hi, kl, bl, ku, bu, c = self.par.T
+            np.add.at(tau, self.idx, kl * np.exp(-bl * (x - lo)) - ku * np.exp(bu * (x - hi))
+                      - c * xd)
+        return tau
+
+
 @dataclass(frozen=True)
 class ContactPoint:
     """A foot-ground contact point (one of the seed's 5 spring-damper units per foot)."""

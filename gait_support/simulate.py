@@ -95,7 +95,7 @@ from scipy.interpolate import PchipInterpolator, make_interp_spline
 from scipy.optimize import lsq_linear
 
 from .decomposition import MusclePaths
-from .model import Model
+from .model import LigamentTorques, Model
 from .state import GaitState
 
 # --------------------------------------------------------------------------------------------
@@ -1045,20 +1045,7 @@ class ForceSolver:
         self.den = den
         self.has_act = den > 0
         self.c = np.where(self.has_act, 1.0 / np.where(den > 0, den, 1.0), params.hard_weight)
-        L = model.ligaments
-        self.lig_idx = np.array([model.coordinate_index[x.coordinate] for x in L], dtype=int)
-        self.lig = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper,
-                              x.damping] for x in L]).reshape(-1, 7)
-
-    def ligament_torque(self, q, qd):
-        """The Decomposer's law (Ligament docstring)."""
-        tau = np.zeros(self.model.n)
-        if len(self.lig_idx):
-            x, xd = q[self.lig_idx], qd[self.lig_idx]
-            lo, hi, kl, bl, ku, bu, c = self.lig.T
-            t = kl * np.exp(-bl * (x - lo)) - ku * np.exp(bu * (x - hi)) - c * xd
-            np.add.at(tau, self.lig_idx, t)
-        return tau
+        self.ligament_torque = LigamentTorques(model.ligaments, model.coordinate_index, n)
 
     def dynamics(self, q, qd, qdd):
         """M q̈ + h − τ_lig (model coordinates), R = −∂l/∂q, and the kinematics for contacts."""
