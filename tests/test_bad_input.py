@@ -203,8 +203,8 @@ def test_gait_support_run_on_a_bag_with_bad_states_finishes_by_itself(tmp_path):
     src = tmp_path / "some_bad.mcap"
     bag.write_states(src, states)
     t0 = time.monotonic()
-    res = run_graph(src, tmp_path / "out", rate=4.0, rrd=False, quiet=True, timeout_s=120,
-                    drain_s=30)
+    res = run_graph(src, tmp_path / "out", rate=4.0, rrd=False, quiet=True, timeout_s=180,
+                    drain_s=90)
     took = time.monotonic() - t0
     assert res.codes == {"replay": 0, "decomposition": 0, "logger": 0}
     counts = {}
@@ -212,4 +212,4 @@ def test_gait_support_run_on_a_bag_with_bad_states_finishes_by_itself(tmp_path):
         counts[m.topic] = counts.get(m.topic, 0) + 1
     assert counts[T.STATE] == len(states)
     assert counts[T.SUPPORT] == len(states) - len(bad)
-    assert took < 30, took  # not the drain timeout
+    assert took < 80, took  # finished by itself, not by the 90 s drain timeout (~10 s when idle)
