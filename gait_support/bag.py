@@ -492,17 +492,28 @@ class BagReader:
             self._decoders[m.channel_id] = dec
         return dec(m.data)
 
+    def _decode_or_bag_error(self, m: BagMessage):
+        try:
+            return self.decode(m)
+        except BagError:
+            raise
+        except Exception as e:
+            raise BagError(f"{self.path}: cannot decode a {m.msgtype} on {m.topic} at "
+                           f"log time {m.log_time_ns}: {e}") from None
+
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, object, int]]:
         """(topic, decoded message, log_time_ns) for every recoverable message, in file order."""
         for m in self.raw_messages(topics):
-            try:
-                msg = self.decode(m)
-            except BagError:
-                raise
-            except Exception as e:
-                raise BagError(f"{self.path}: cannot decode a {m.msgtype} on {m.topic} at "
-                               f"log time {m.log_time_ns}: {e}") from None
-            yield m.topic, msg, m.log_time_ns
+            yield m.topic, self._decode_or_bag_error(m), m.log_time_ns
+
+    def states(self) -> Iterator:
+        """The GaitStates of /gait_support/state, in file order; a BagError if the topic holds
+        another type or a message cannot be decoded."""
+        for m in self.raw_messages([T.STATE]):
+            if normalize_type(m.msgtype or "x/y") != T.GAIT_STATE:
+                raise BagError(f"{self.path}: {T.STATE} holds {m.msgtype or 'no schema'}, "
+                               f"not {T.GAIT_STATE}")
+            yield state_from_msg(self._decode_or_bag_error(m))
 
     def rosbag2_metadata(self) -> dict | None:
         """The parsed ``serialized_metadata`` (after reading), or None if the bag has none."""
@@ -554,10 +565,7 @@ def write_states(path, states: Iterable, chunk_size: int = DEFAULT_CHUNK_SIZE) -
 def read_states(path) -> Iterator:
     """The GaitStates of /gait_support/state of a bag, in file order."""
     with BagReader(path) as r:
-        for m in r.raw_messages([T.STATE]):
-            if m.msgtype and normalize_type(m.msgtype) != T.GAIT_STATE:
-                raise BagError(f"{path}: {T.STATE} holds {m.msgtype}, not {T.GAIT_STATE}")
-            yield state_from_msg(r.decode(m))
+        yield from r.states()
 
 
 def read_support(path) -> Iterator[tuple]:

@@ -406,22 +406,12 @@ def peak_columns(series) -> dict:
 
 
 def _states(reader, trial: Trial):
-    """GaitStates of /gait_support/state, as bag.read_states gives them, checking the type."""
+    """GaitStates of /gait_support/state (bag.BagReader.states); a bad bag is this trial's error."""
     from .bag import BagError
-    from .messages import normalize_type, state_from_msg
-    from .topics import GAIT_STATE, STATE
-    for m in reader.raw_messages([STATE]):
-        if normalize_type(m.msgtype or "x/y") != GAIT_STATE:
-            raise TrialError(f"{trial.input}: {STATE} carries {m.msgtype or 'no schema'}, "
-                             f"not {GAIT_STATE}")
-        try:
-            msg = reader.decode(m)
-        except BagError:
-            raise
-        except Exception as e:
-            raise TrialError(f"{trial.input}: cannot decode a {m.msgtype} on {m.topic} at log "
-                             f"time {m.log_time_ns}: {e}") from None
-        yield state_from_msg(msg)
+    try:
+        yield from reader.states()
+    except BagError as e:
+        raise TrialError(str(e)) from None
 
 
 def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str | None,
