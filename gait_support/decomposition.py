@@ -142,19 +142,62 @@ def _point_jacobians(J: np.ndarray, pos: np.ndarray, support: np.ndarray) -> np.
 class _JointKinematics:
     """A frame's joint placements, gathered once (one product then places any points), and the
     classical accelerations of material points from the joints' data.v, data.a (q̈_full = 0: the
-    drift J̇q̇; a coordinate coupling's Ṫq̇ is added by the caller as J·Ṫq̇)."""
+    drift J̇q̇; a coordinate coupling's Ṫq̇ is added by the caller as J·Ṫq̇).
+
+    Pinocchio keeps data.oMi, data.v and data.a as contiguous arrays of fixed-size records (SE3:
+    a column-major rotation then the translation; Motion: linear then angular), and its Python
+    accessors return views into them: when that layout is confirmed for a data (pointers and
+    values), the placements and motions are read through one strided view each instead of one
+    Python call per joint."""
 
     def __init__(self, njoints: int):
         self.njoints = njoints
         self.rot = np.zeros((njoints, 3, 3))
         self.trans = np.zeros((njoints, 3))
         self.data = None
+        self._bound = None  # the data whose memory the views below read
+        self._H = np.zeros((njoints, 4, 4))
+        self._H[:, 3, 3] = 1.0
+        self.H44T = self._H.reshape(-1, 4).T  # (4, 4·njoints): every joint's [R t; 0 1]
+        self._views = None
+
+    def _bind(self, data):
+        """Strided views of data.oMi (rotation, translation), data.v and data.a, or None if the
+        layout is not the one expected."""
+        self._bound, self._views = data, None
+        nj = self.njoints
+        try:
+            r0, v0, a0 = data.oMi[0].rotation, data.v[0].vector, data.a[0].vector
+        except (AttributeError, IndexError):
+            return
+        ast = np.lib.stride_tricks.as_strided
+        ptr = lambda x: x.__array_interface__["data"][0]  # noqa: E731
+        if r0.strides != (8, 24) or v0.strides != (8,) or a0.strides != (8,):
+            return
+        R = ast(r0, shape=(nj, 3, 3), strides=(96, 8, 24), writeable=False)
+        t = ast(data.oMi[0].translation, shape=(nj, 3), strides=(96, 8), writeable=False)
+        V = ast(v0, shape=(nj, 6), strides=(48, 8), writeable=False)
+        A = ast(a0, shape=(nj, 6), strides=(48, 8), writeable=False)
+        for j in range(nj):
+            M, v, a = data.oMi[j], data.v[j].vector, data.a[j].vector
+            if (ptr(M.rotation) != ptr(r0) + 96 * j or ptr(M.translation) != ptr(t) + 96 * j
+                    or ptr(v) != ptr(v0) + 48 * j or ptr(a) != ptr(a0) + 48 * j
+                    or not (np.array_equal(R[j], M.rotation) and np.array_equal(t[j], M.translation)
+                            and np.array_equal(V[j], v) and np.array_equal(A[j], a))):
+                return
+        self._views = (R, t, V, A)
 
     def update(self, data):
-        H = np.array([M.homogeneous for M in data.oMi.tolist()])  # (tolist: fastest)
-        self.rot = H[:, :3, :3]
-        self.trans = H[:, :3, 3]
-        self.H34T = H[:, :3, :].reshape(-1, 4).T  # (4, 3·njoints): every joint's [R | t] at once
+        if data is not self._bound:
+            self._bind(data)
+        if self._views is not None:
+            R, t, _, _ = self._views
+            self._H[:, :3, :3] = R
+            self._H[:, :3, 3] = t
+        else:
+            self._H[:] = [M.homogeneous for M in data.oMi.tolist()]
+        self.rot = self._H[:, :3, :3]
+        self.trans = self._H[:, :3, 3]
         self.data = data
         return self
 
@@ -166,34 +209,59 @@ class _JointKinematics:
         their drift J̇q̇). In a joint's frame
         a_p = a + α × l + ω × (v + ω × l) = (a + ω × v) + (α̃ + ωωᵀ − |ω|²1) l: per joint one
         3 × 4 field R[K | c], then every point in one product as in :meth:`place`."""
-        Q, _ = self._fields(rows.joints_unique)
-        return np.take(rows.local_h @ Q.reshape(-1, 4).T, rows.flat_unique)
+        Q = self._fields(rows.joints_unique)
+        return (rows.local_h @ Q.reshape(-1, 4).T).take(rows.flat_unique)
 
     def place(self, rows: "_Rows", local_h: np.ndarray | None = None) -> np.ndarray:
         """World coordinates of many points (w = 1) and directions (w = 0) of ``rows`` in one
         product: each row's homogeneous local coordinates times every joint's [R | t], then each
         row's own joint picked out."""
-        return np.take((rows.local_h if local_h is None else local_h) @ self.H34T, rows.flat)
+        return ((rows.local_h if local_h is None else local_h) @ self.H44T).take(rows.flat)
 
     def classical_acc(self, joints, local):
         """World linear and angular classical accelerations of material points (joints (n,), local
         (n, 3) in their joint frames), with q̈ = 0 (see :meth:`drift`; here one field per point)."""
-        Q, al = self._fields(joints.tolist())
+        Q, al = self._fields(joints, angular=True)
         return np.einsum("nij,nj->ni", Q[:, :, :3], local) + Q[:, :, 3], al
 
-    def _fields(self, joints: list):
-        """Per joint of ``joints``: the world acceleration field R[K | c] of :meth:`drift` and the
-        world angular acceleration R α."""
-        v, a = self.data.v.tolist(), self.data.a.tolist()
-        X = np.array([v[j].vector for j in joints] + [a[j].vector for j in joints])
+    def _fields(self, joints: list, angular: bool = False):
+        """Per joint of ``joints``: the world acceleration field R[K | c] of :meth:`drift` (and,
+        if ``angular``, the world angular acceleration R α). [K | c] is linear in the joint's
+        (a, α) and in the products of its (v, ω): one product with :data:`_FIELD`."""
+        if self._views is not None:
+            X = np.concatenate((self._views[2][joints], self._views[3][joints]))
+        else:
+            v, a = self.data.v.tolist(), self.data.a.tolist()
+            X = np.array([v[j].vector for j in joints] + [a[j].vector for j in joints])
         nu = len(joints)
-        S = (X[:, 3:] @ _SKEW).reshape(2 * nu, 3, 3)  # ω̃ of each joint, then α̃
-        W = S[:nu]
-        Q = np.empty((nu, 3, 4))
-        Q[:, :, :3] = S[nu:] + W @ W  # α̃ + ω̃ω̃ = α̃ + ωωᵀ − |ω|²1
-        Q[:, :, 3] = X[nu:, :3] + np.einsum("nij,nj->ni", W, X[:nu, :3])  # a + ω × v
+        U = X[:nu]
+        uu = (U[:, :, None] * U[:, None, :]).reshape(nu, 36)
         R = self.rot[joints]
-        return R @ Q, np.einsum("nij,nj->ni", R, X[nu:, 3:])
+        Q = R @ (np.concatenate((uu, X[nu:]), axis=1) @ _FIELD).reshape(nu, 3, 4)
+        if angular:
+            return Q, np.einsum("nij,nj->ni", R, X[nu:, 3:])
+        return Q
+
+
+def _field_map() -> np.ndarray:
+    """(42, 12): [vec(u uᵀ), a, α] → [K | c] (3 × 4, row-major) of a joint with local velocity
+    u = (v, ω) and spatial acceleration (a, α): K = α̃ + ωωᵀ − |ω|²1, c = a + ω × v."""
+    F = np.zeros((42, 3, 4))
+    uu = lambda i, j: 6 * i + j  # noqa: E731  (u_i u_j; v = u[0:3], ω = u[3:6])
+    for i in range(3):
+        for j in range(3):
+            F[uu(3 + i, 3 + j), i, j] += 1.0  # ωωᵀ
+            F[uu(3 + j, 3 + j), i, i] -= 1.0  # −|ω|²1
+        F[36 + i, i, 3] = 1.0  # a
+        j, k = (i + 1) % 3, (i + 2) % 3
+        F[uu(3 + j, k), i, 3] += 1.0  # (ω × v)_i = ω_j v_k − ω_k v_j
+        F[uu(3 + k, j), i, 3] -= 1.0
+        F[39 + k, i, j] -= 1.0  # α̃: row i has −α_k at column j, +α_j at column k
+        F[39 + j, i, k] += 1.0
+    return F.reshape(42, 12)
+
+
+_FIELD = _field_map()
 
 
 _TRANSFER_OF = np.array([2, 1, 2, 0, 1, 0])  # −p̃ at (0,4) (0,5) (1,3) (1,5) (2,3) (2,4)
@@ -203,27 +271,21 @@ _TRANSFER_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
 
 class _Rows:
     """Local homogeneous coordinates (n, 4) of points (w = 1) or directions (w = 0) in the frames
-    of their joints, with the flat indices that pick each row's joint from a (n, 3·njoints)
-    product (see :meth:`_JointKinematics.place`)."""
+    of their joints, with the flat indices that pick each row's world x, y, z from a
+    (n, 4·njoints) product with every joint's placement (see :meth:`_JointKinematics.place`)."""
 
     def __init__(self, joints, local, w, njoints: int):
         joints = np.asarray(joints, dtype=int)
         n = len(joints)
         self.local_h = np.column_stack([np.asarray(local, float).reshape(n, 3),
                                         np.broadcast_to(np.asarray(w, float), (n,))])
-        self.flat = (np.arange(n)[:, None] * 3 * njoints + 3 * joints[:, None]
+        self.flat = (np.arange(n)[:, None] * 4 * njoints + 4 * joints[:, None]
                      + np.arange(3)[None, :])
         # the same for a product with the rows' own joints only (:meth:`_JointKinematics.drift`)
         self.joints_unique, pos = np.unique(joints, return_inverse=True)
         nu = len(self.joints_unique)
         self.flat_unique = (np.arange(n)[:, None] * 3 * nu + 3 * pos.reshape(-1)[:, None]
                             + np.arange(3)[None, :])
-        self.joints_unique = self.joints_unique.tolist()
-        # the transfer [1 | −p̃] (3 × 6) of each point, world twist → point velocity: the fixed
-        # identity part, and where −p̃'s entries go in the flat (n, 3, 6) array
-        self.transfer = np.zeros((n, 3, 6))
-        self.transfer[:, :, :3] = np.eye(3)
-        self.transfer_at = 18 * np.arange(n)[:, None] + _TRANSFER_AT[None, :]
 
 
 # --------------------------------------------------------------------------------------------
@@ -297,7 +359,7 @@ class MusclePaths:
     (:class:`_Rows`), and each segment's ends are picked from it in one take.
     """
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, contacts: "_PointSet | None" = None):
         self.model = model
         pts, owner, first = [], [], []
         for i, m in enumerate(model.muscles):
@@ -331,11 +393,31 @@ class MusclePaths:
         self.cond_hi = np.array([c[2][1] for c in cond], float)
         self.nm = len(model.muscles)
         self.npts = len(pts)
-        # rows placed each frame: every path point, then each moving point's ∂p/∂q_c direction
+        # rows placed each frame: every path point, each moving point's ∂p/∂q_c direction, the
+        # contact points (if given), then two constant rows whose products give 0 and 1
         nj = model.pin_model.njoints
-        self.rows = _Rows(np.concatenate([self.points.joint, self.points.joint[self.mv_idx]]),
-                          np.concatenate([self.points.local, np.zeros((len(mv), 3))]),
-                          np.concatenate([np.ones(len(pts)), np.zeros(len(mv))]), nj)
+        nc = 0 if contacts is None else len(contacts.joint)
+        cj = np.zeros(0, int) if contacts is None else contacts.joint
+        cl = np.zeros((0, 3)) if contacts is None else contacts.local
+        self.rows = _Rows(np.concatenate([self.points.joint, self.points.joint[self.mv_idx], cj,
+                                          [0, 0]]),
+                          np.concatenate([self.points.local, np.zeros((len(mv), 3)), cl,
+                                          np.zeros((2, 3))]),
+                          np.concatenate([np.ones(len(pts)), np.zeros(len(mv)), np.ones(nc),
+                                          [0.0, 1.0]]), nj)
+        nrow = len(self.rows.local_h)
+        self._zero = (nrow - 2) * 4 * nj  # flat index of a 0 in the product (w = 0 row)
+        self._one = (nrow - 1) * 4 * nj + 3  # and of a 1 (the w = 1 row's own w)
+        self._dir = slice(self.npts, self.npts + len(mv))  # the moving points' direction rows
+        # each contact point's world x, y, z as lines (e_k, p × e_k) through it: their products
+        # with J's columns are the point's linear Jacobian rows (see _line_take)
+        self.nc = nc
+        fc = self.rows.flat[self.npts + len(mv):self.npts + len(mv) + nc]
+        self._contact_take = np.array([self._axis_line_take(fc[i], k)
+                                       for i in range(nc) for k in range(3)], dtype=int
+                                      ).reshape(3 * nc, 24)
+        self._contact_sup = (np.repeat(contacts.support, 3, axis=0).astype(float) if nc
+                             else np.zeros((0, model.pin_model.nv)))
         self._no_own = np.zeros((self.nm, model.n))
         self._segments(np.ones(len(pts), dtype=bool))  # the fixed structure (all points active)
         # segments per pattern of active conditional points (the key: which are in range)
@@ -345,7 +427,7 @@ class MusclePaths:
 
     # what _segments builds for one pattern of active points (cached per pattern)
     _SEG_ATTRS = ("seg_b", "seg_a", "seg_m", "incidence", "_seg_first", "_sup_ba", "_seg_take",
-                  "_active", "_own_seg", "_own_mv", "_own_sgn", "_own_cell")
+                  "_active", "_own_seg", "_own_mv", "_own_sgn", "_own_cell", "_nseg")
 
     def _segments(self, active: np.ndarray):
         """Segments between consecutive active points of each muscle, and the incidence matrix."""
@@ -365,10 +447,14 @@ class MusclePaths:
                            if self.nm and counts.all() and np.all(np.diff(self.seg_m) >= 0)
                            else None)
         sup = self.points.support.astype(float)
-        self._sup_ba = sup[self.seg_b] - sup[self.seg_a]
+        self._sup_ba = np.concatenate([sup[self.seg_b] - sup[self.seg_a], self._contact_sup])
         fa, fb = self.rows.flat[self.seg_a], self.rows.flat[self.seg_b]  # (S, 3) each
-        self._seg_take = np.concatenate([fa, fb, fa[:, _C1], fb[:, _C2], fa[:, _C2], fb[:, _C1]],
-                                        axis=1)
+        one = np.full_like(fa, self._one)
+        # (b, a[_C1], a, a[_C2]) · (1, b[_C2], 1, b[_C1]), halves subtracted: (b − a, a × b)
+        self._seg_take = np.concatenate([
+            np.concatenate([fb, fa[:, _C1], fa, fa[:, _C2], one, fb[:, _C2], one, fb[:, _C1]],
+                           axis=1), self._contact_take])
+        self._nseg = len(self.seg_b)
         self._active = active
         # the moving points' own terms: segment, moving point, sign (+1 ends it, −1 starts it),
         # and the flat (muscle, coordinate) cell of ∂l/∂q it adds to
@@ -380,11 +466,26 @@ class MusclePaths:
         self._own_sgn = np.array([r[2] for r in rows], float)
         self._own_cell = self.seg_m[self._own_seg] * self.model.n + self.mv_coord[self._own_mv]
 
-    def geometry(self, data, rot, trans, J, q: np.ndarray, H34T: np.ndarray | None = None):
+    def _axis_line_take(self, fp, k: int) -> list:
+        """The 24 flat indices whose products, halves subtracted, give the line (e_k, p × e_k)
+        through point p (flat indices fp of its x, y, z): (p × e_k) has p_(k+2) at (k+1) and
+        −p_(k+1) at (k+2), indices mod 3."""
+        z, o = self._zero, self._one
+        t = [z] * 24
+        t[k] = o  # e_k (· 1)
+        t[12:15] = [o] * 3
+        t[3 + (k + 1) % 3] = fp[(k + 2) % 3]
+        t[15:18] = [o] * 3
+        t[9 + (k + 2) % 3] = fp[(k + 1) % 3]
+        t[21:24] = [o] * 3
+        return t
+
+    def geometry(self, data, rot, trans, J, q: np.ndarray, H44T: np.ndarray | None = None):
         """Lengths (m,), ∂l/∂q_full (m × nv_full) of the points' motion with the skeleton, and
         ∂l/∂q (m × n, model coordinates) of the moving points' own motion along their coordinate.
-        H34T: the joints' [R | t] as :meth:`_JointKinematics.place` takes them (else from rot,
-        trans)."""
+        H44T: the joints' placements as :meth:`_JointKinematics.place` takes them (else from rot,
+        trans). With contact points, also sets ``contact_J`` (3·nc × nv_full): their world x, y,
+        z rows of the Jacobian, from the same product."""
         if len(self.cond_idx):
             x = q[self.cond_coord]
             on = (x >= self.cond_lo) & (x <= self.cond_hi)
@@ -399,8 +500,10 @@ class MusclePaths:
                 else:
                     self.__dict__.update(seg)
                 self._cond_key = key
-        if H34T is None:
-            H34T = np.concatenate([rot, trans[:, :, None]], axis=2).reshape(-1, 4).T
+        if H44T is None:
+            H = np.zeros((len(rot), 4, 4))
+            H[:, :3, :3], H[:, :3, 3], H[:, 3, 3] = rot, trans, 1.0
+            H44T = H.reshape(-1, 4).T
         local_h = self.rows.local_h
         nmv = len(self.mv_idx)
         if nmv:
@@ -408,30 +511,33 @@ class MusclePaths:
             vd = np.reshape(self.mv_fun(q[self.mv_x]), (2, 3 * nmv)) @ self._mv_rot_bd
             local_h = local_h.copy()
             local_h[self.mv_idx, :3] = vd[0].reshape(nmv, 3) + self.mv_trans
-            local_h[self.npts:, :3] = vd[1].reshape(nmv, 3)
-        prod = local_h @ H34T
-        # each segment's ends a, b and the permutations for a × b, picked in one take
-        Z = np.take(prod, self._seg_take)
-        d = Z[:, 3:6] - Z[:, 0:3]
-        L = np.sqrt(np.einsum("si,si->s", d, d))
-        # the segments' lines (u, a × u) = (b − a, a × b)/L against the twists of J's columns
-        line = np.concatenate([d, Z[:, 6:9] * Z[:, 9:12] - Z[:, 12:15] * Z[:, 15:18]], axis=1)
+            local_h[self._dir, :3] = vd[1].reshape(nmv, 3)
+        prod = local_h @ H44T
+        # the segments' lines (u, a × u) = (b − a, a × b)/L (and the contact points' axis lines)
+        # from one take, one product and one difference; then against the twists of J's columns
+        Z = prod.take(self._seg_take)
+        X = Z[:, :12] * Z[:, 12:]
+        line = X[:, :6] - X[:, 6:]
+        L = np.sqrt(np.einsum("si,si->s", line[:, :3], line[:, :3]))
         line /= L[:, None]
         dseg = (line @ J) * self._sup_ba
-        dldq = self.incidence @ dseg  # (faster than a 2-D reduceat at this size)
-        lengths = (np.add.reduceat(L, self._seg_first) if self._seg_first is not None
-                   else self.incidence @ L)
+        S = self._nseg
+        if self.nc:
+            self.contact_J = dseg[S:]
+        dldq = self.incidence @ dseg[:S]  # (faster than a 2-D reduceat at this size)
+        lengths = (np.add.reduceat(L[:S], self._seg_first) if self._seg_first is not None
+                   else self.incidence @ L[:S])
         if not len(self._own_seg):
             return lengths, dldq, self._no_own
-        e = np.take(prod, self.rows.flat[self.npts:])
+        e = prod.take(self.rows.flat[self._dir])
         w = self._own_sgn * np.einsum("si,si->s", line[self._own_seg, :3], e[self._own_mv])
         own = np.bincount(self._own_cell, weights=w, minlength=self.nm * self.model.n)
         return lengths, dldq, own.reshape(self.nm, self.model.n)
 
     def moment_arms(self, data, rot, trans, J, q: np.ndarray, T: np.ndarray | None = None,
-                    H34T: np.ndarray | None = None):
+                    H44T: np.ndarray | None = None):
         """Lengths (m,) and R(q) = −∂l/∂q (n × m, model coordinates; T = ∂q_full/∂q)."""
-        lengths, dldq, own = self.geometry(data, rot, trans, J, q, H34T)
+        lengths, dldq, own = self.geometry(data, rot, trans, J, q, H44T)
         return lengths, -((dldq if T is None else dldq @ T) + own).T
 
     def evaluate(self, data, rot, trans, J, q: np.ndarray):
@@ -642,9 +748,12 @@ class Decomposer:
         self.regularization = float(regularization)
         self.rcond = float(rcond)
         self.data = model.pin_model.createData()
-        self.paths = MusclePaths(model)
         self.contacts = _PointSet(model, [c.body for c in model.contacts],
                                   [c.location for c in model.contacts])
+        # the seed's contact model takes the contact points' Jacobian rows from the muscle paths'
+        # product (one placement, one product with J for both)
+        self.paths = MusclePaths(model, self.contacts if contact_model == "points"
+                                 and len(model.contacts) else None)
         self.contact_index = {c.name: i for i, c in enumerate(model.contacts)}
         self.contact_foot = np.array([c.foot for c in model.contacts])
         self.contact_role = [c.role for c in model.contacts]
@@ -770,14 +879,14 @@ class Decomposer:
         M, h, g, J = data.M, data.nle, data.g, data.J
         kin = self._kin.update(data)
 
+        # muscle moment arms R = −∂l/∂q (unit force columns)
+        _, R = self.paths.moment_arms(data, kin.rot, kin.trans, J, q, T, kin.H44T)  # (n, m)
+
         # the enforced contact constraints (rows of J), their drift J̇q̇, the measured forces
         con = self._constraints(st, cmap, J, kin)
         Je, drift = con.J, con.drift
         if af is not None:
             drift = drift + Je @ af  # the coupling's q̈_full = Ṫq̇ moves the points too
-
-        # muscle moment arms R = −∂l/∂q (unit force columns)
-        _, R = self.paths.moment_arms(data, kin.rot, kin.trans, J, q, T, kin.H34T)  # (n, m)
 
         tau_U = con.unenforced_tau
         if not ident:
@@ -980,7 +1089,7 @@ class Decomposer:
             Je = np.concatenate([(Tp.reshape(3 * n, 6) @ J) * np.repeat(sup, 3, axis=0),
                                  J[5][None, :] * sup])
             # the material points at the centres of pressure: R[K | c] (Rᵀ(P − t), 1)
-            Q, aa = kin._fields(jl.tolist())
+            Q, aa = kin._fields(jl, angular=True)
             local_h = np.ones((n, 4))
             local_h[:, :3] = np.einsum("nji,nj->ni", kin.rot[jl], P - kin.trans[jl])
             drift = np.concatenate([np.einsum("nij,nj->ni", Q, local_h).reshape(-1), aa[:, 2]])
@@ -1037,13 +1146,11 @@ class Decomposer:
             if len(self._point_cache) > 256:
                 self._point_cache.clear()
             self._point_cache[key] = plan
-        li, rows, joints, local, sup, sum_r, sum_l, sum_rl, names, roles, un = plan
+        li, rows, take, sum_r, sum_l, sum_rl, names, roles, un = plan
         n = len(li)
         if n:
-            P = kin.place(rows)
-            Tp = rows.transfer.copy()  # [1 | −p̃]: the points' linear Jacobians are Tp J
-            Tp.reshape(-1)[rows.transfer_at] = P[:, _TRANSFER_OF] * _TRANSFER_SIGN
-            Jl = (Tp.reshape(3 * n, 6) @ J) * sup
+            cJ = self.paths.contact_J  # every contact point's x, y, z rows (MusclePaths.geometry)
+            Jl = cJ if take is None else cJ[take]
             drift = kin.drift(rows).reshape(-1)
         else:
             Jl, drift = np.zeros((0, J.shape[1])), np.zeros(0)
@@ -1077,8 +1184,10 @@ class Decomposer:
             fu = self.contact_foot[ui]
             un = (ui, uj, self.contacts.local[ui], self._support[uj], fu == "r", fu == "l")
         rows = _Rows(joints, local, 1.0, self.model.pin_model.njoints)
-        return (li, rows, joints, local, np.repeat(self._support[joints], 3, axis=0), sum_r, sum_l,
-                np.hstack([sum_r, sum_l]),
+        take = (3 * li[:, None] + np.arange(3)).reshape(-1)  # the rows of paths.contact_J
+        if np.array_equal(take, np.arange(3 * len(self.contact_names_))):
+            take = None  # all of them, in order
+        return (li, rows, take, sum_r, sum_l, np.hstack([sum_r, sum_l]),
                 tuple(self.contact_names_[i] for i in li), roles, un)
 
     def _foot_body(self, foot: str) -> str:
