@@ -419,6 +419,11 @@ class MusclePaths:
         self._contact_sup = (np.repeat(contacts.support, 3, axis=0).astype(float) if nc
                              else np.zeros((0, model.pin_model.nv)))
         self._no_own = np.zeros((self.nm, model.n))
+        # J and the moving points' own twists (see _segments), and those twists' coordinates
+        nv = model.pin_model.nv
+        self._Jx = np.zeros((6, nv + len(mv)))
+        self._own_map = np.zeros((len(mv), model.n))
+        self._own_map[np.arange(len(mv)), self.mv_coord] = 1.0
         self._segments(np.ones(len(pts), dtype=bool))  # the fixed structure (all points active)
         # segments per pattern of active conditional points (the key: which are in range)
         self._cond_key = np.ones(len(self.cond_idx), dtype=bool).tobytes()
@@ -427,7 +432,7 @@ class MusclePaths:
 
     # what _segments builds for one pattern of active points (cached per pattern)
     _SEG_ATTRS = ("seg_b", "seg_a", "seg_m", "incidence", "_seg_first", "_sup_ba", "_seg_take",
-                  "_active", "_own_seg", "_own_mv", "_own_sgn", "_own_cell", "_nseg")
+                  "_active", "_nseg")
 
     def _segments(self, active: np.ndarray):
         """Segments between consecutive active points of each muscle, and the incidence matrix."""
@@ -447,7 +452,15 @@ class MusclePaths:
                            if self.nm and counts.all() and np.all(np.diff(self.seg_m) >= 0)
                            else None)
         sup = self.points.support.astype(float)
-        self._sup_ba = np.concatenate([sup[self.seg_b] - sup[self.seg_a], self._contact_sup])
+        # the moving points' own motion as extra twists (∂p/∂q_c, 0) after J's columns: +1 for
+        # the segments a moving point ends, −1 for those it starts
+        nmv, S = len(self.mv_idx), len(self.seg_b)
+        own = np.zeros((S, nmv))
+        for j, k in enumerate(self.mv_idx):
+            own[self.seg_b == k, j] = 1.0
+            own[self.seg_a == k, j] = -1.0
+        self._sup_ba = np.block([[sup[self.seg_b] - sup[self.seg_a], own],
+                                 [self._contact_sup, np.zeros((len(self._contact_sup), nmv))]])
         fa, fb = self.rows.flat[self.seg_a], self.rows.flat[self.seg_b]  # (S, 3) each
         one = np.full_like(fa, self._one)
         # (b, a[_C1], a, a[_C2]) · (1, b[_C2], 1, b[_C1]), halves subtracted: (b − a, a × b)
@@ -456,15 +469,6 @@ class MusclePaths:
                            axis=1), self._contact_take])
         self._nseg = len(self.seg_b)
         self._active = active
-        # the moving points' own terms: segment, moving point, sign (+1 ends it, −1 starts it),
-        # and the flat (muscle, coordinate) cell of ∂l/∂q it adds to
-        rows = [(s, j, sgn) for j, k in enumerate(self.mv_idx)
-                for sgn, segs in ((1.0, self.seg_b == k), (-1.0, self.seg_a == k))
-                for s in np.nonzero(segs)[0]]
-        self._own_seg = np.array([r[0] for r in rows], dtype=int)
-        self._own_mv = np.array([r[1] for r in rows], dtype=int)
-        self._own_sgn = np.array([r[2] for r in rows], float)
-        self._own_cell = self.seg_m[self._own_seg] * self.model.n + self.mv_coord[self._own_mv]
 
     def _axis_line_take(self, fp, k: int) -> list:
         """The 24 flat indices whose products, halves subtracted, give the line (e_k, p × e_k)
@@ -520,19 +524,23 @@ class MusclePaths:
         line = X[:, :6] - X[:, 6:]
         L = np.sqrt(np.einsum("si,si->s", line[:, :3], line[:, :3]))
         line /= L[:, None]
-        dseg = (line @ J) * self._sup_ba
+        nv = J.shape[1]
+        if nmv:  # the moving points' own motion ∂p/∂q_c as twists (∂p/∂q_c, 0) after J's
+            Jx = self._Jx
+            Jx[:, :nv] = J
+            Jx[:3, nv:] = prod.take(self.rows.flat[self._dir].T)
+        else:
+            Jx = J
+        dseg = (line @ Jx) * self._sup_ba
         S = self._nseg
         if self.nc:
-            self.contact_J = dseg[S:]
+            self.contact_J = dseg[S:, :nv]
         dldq = self.incidence @ dseg[:S]  # (faster than a 2-D reduceat at this size)
         lengths = (np.add.reduceat(L[:S], self._seg_first) if self._seg_first is not None
                    else self.incidence @ L[:S])
-        if not len(self._own_seg):
+        if not nmv:
             return lengths, dldq, self._no_own
-        e = prod.take(self.rows.flat[self._dir])
-        w = self._own_sgn * np.einsum("si,si->s", line[self._own_seg, :3], e[self._own_mv])
-        own = np.bincount(self._own_cell, weights=w, minlength=self.nm * self.model.n)
-        return lengths, dldq, own.reshape(self.nm, self.model.n)
+        return lengths, dldq[:, :nv], dldq[:, nv:] @ self._own_map
 
     def moment_arms(self, data, rot, trans, J, q: np.ndarray, T: np.ndarray | None = None,
                     H44T: np.ndarray | None = None):
@@ -624,6 +632,7 @@ class _Constraints:
     sum_r: np.ndarray  # (nr, 3): row forces → the right foot's resultant force
     sum_l: np.ndarray
     sum_rl: np.ndarray  # (nr, 6): [sum_r | sum_l]
+    fz_rows: np.ndarray  # (nr,): row forces → minus the total vertical force (−(columns 2 + 5))
     point_rows: np.ndarray | None  # (nr, 3·nc): row forces → each constraint's linear force
     # (None: the rows are the constraints' x, y, z forces in order)
     names: tuple
@@ -711,7 +720,8 @@ class _ConstraintBuilder:
         sum_l[l_, axis[l_]] = 1.0
         pr = np.zeros((nr, 3 * nc))
         pr[np.nonzero(lin)[0], 3 * ci[lin] + axis[lin]] = 1.0
-        return _Constraints(J, drift, sum_r, sum_l, np.hstack([sum_r, sum_l]), pr, tuple(self.names), self.meas["r"],
+        return _Constraints(J, drift, sum_r, sum_l, np.hstack([sum_r, sum_l]),
+                            -(sum_r[:, 2] + sum_l[:, 2]), pr, tuple(self.names), self.meas["r"],
                             self.meas["l"], self.un_tau, self.un["r"], self.un["l"], self.roles)
 
 
@@ -794,7 +804,8 @@ class Decomposer:
         # their force scales, and Fig. 5's per-newton values (NaN but for muscles)
         self._tau = np.zeros((model.n, self.k))
         self._tau[self._act_idx, np.arange(self.cols.actuators.start, self.cols.actuators.stop)] = 1.0
-        self._scale = np.ones(self.k)
+        self._scale = -np.ones(self.k)
+        self._scale[self.cols.inertial] = 1.0
         self._fpos = np.arange(self.cols.muscles.start, self.cols.muscles.stop)
         self._apos = np.arange(self.cols.actuators.start, self.cols.actuators.stop)
         self._per_newton = np.full(self.k, np.nan)
@@ -919,34 +930,32 @@ class Decomposer:
         # Eqs. 4–6 for every action at once: f_S^α = −A⁺ J I⁻¹ τ_α (the velocity action also
         # −A⁺ J̇q̇), with W = A⁺ J I⁻¹ = (A⁺ Y) U⁻ᵀ
         W = (Ap @ Y) @ Ui.T
-        lam = W @ tau
-        np.negative(lam, out=lam)  # (rows, k)
-        lam[:, c.velocity] -= Ap @ drift
+        lam = W @ tau  # (rows, k): minus the forces of unit actions (signs are in `scale`)
+        lam[:, c.velocity] += Ap @ drift
         lam[:, c.inertial] = Ap @ (Je @ qdd + drift)  # Eq. 7: f_S^I = A⁺ p̈_S, the actual accelerations
-        # per-contributor forces on each foot (k, 6: right xyz, left xyz): the sum of the rows
-        lamT = lam.T
-        F6 = lamT @ con.sum_rl
-        # unit-force columns → contributions
+        # unit-force columns → contributions: times −(the state's forces), −1, or +1 (inertial)
         scale = self._scale
         if fmap is None:
-            scale[c.muscles] = st.muscle_forces
+            np.negative(st.muscle_forces, out=scale[c.muscles])
         else:  # muscles the state does not list have no force
             scale[c.muscles] = 0.0
-            scale[self._fpos[fmap]] = st.muscle_forces
+            scale[self._fpos[fmap]] = -st.muscle_forces
         if amap is None:
-            scale[c.actuators] = st.actuator_forces
+            np.negative(st.actuator_forces, out=scale[c.actuators])
         else:
             scale[c.actuators] = 0.0
-            scale[self._apos[amap]] = st.actuator_forces
-        per_newton = self._per_newton.copy()
-        np.add(F6[c.muscles, 2], F6[c.muscles, 5], out=per_newton[c.muscles])
-        F6 *= scale[:, None]
+            scale[self._apos[amap]] = -st.actuator_forces
+        lamT = lam.T
+        pf = lamT * scale[:, None]  # each contributor's force at each row
+        per_newton = self._per_newton.copy()  # (Fig. 5: the vertical GRF per newton of force)
+        np.dot(lamT[c.muscles], con.fz_rows, out=per_newton[c.muscles])
+        # per-contributor forces on each foot (k, 6: right xyz, left xyz): the sum of the rows
+        F6 = pf @ con.sum_rl
         if tau_U is not None:
             F6[c.contact, :3] += con.unenforced_r
             F6[c.contact, 3:] += con.unenforced_l
-        pf = lamT if con.point_rows is None else lamT @ con.point_rows
-        pf = (pf * scale[:, None]).reshape(self.k, -1, 3)
-        fz_r, fz_l = F6[:, 2].copy(), F6[:, 5].copy()
+        pf = (pf if con.point_rows is None else pf @ con.point_rows).reshape(self.k, -1, 3)
+        fz_r, fz_l = F6[:, 2], F6[:, 5]
         fz = fz_r + fz_l
         com_az = fz / m.mass
         com_az[c.gravity] -= m.g
@@ -1077,7 +1086,7 @@ class Decomposer:
             if len(self._foot_cache) > 256:
                 self._foot_cache.clear()
             self._foot_cache[key] = plan
-        li, jl, sup, sum_r, sum_l, sum_rl, point_rows, names, roles, un, ri = plan
+        li, jl, sup, sum_r, sum_l, sum_rl, fz_rows, point_rows, names, roles, un, ri = plan
         nv = J.shape[1]
         if len(li):
             P = cop[li]
@@ -1108,7 +1117,7 @@ class Decomposer:
             else:
                 un_l = un_l + F[i]
         fr, fl = ri @ F  # each foot's measured force
-        return _Constraints(Je, drift, sum_r, sum_l, sum_rl, point_rows, names, fr, fl, un_tau,
+        return _Constraints(Je, drift, sum_r, sum_l, sum_rl, fz_rows, point_rows, names, fr, fl, un_tau,
                             un_r, un_l, roles)
 
     def _foot_plan(self, feet, bodies, loaded):
@@ -1133,7 +1142,8 @@ class Decomposer:
             roles[foot] = {"heel"}
         un = [(i, feet[i], m.bodies[bodies[i]].joint_id) for i in np.nonzero(~loaded)[0]]
         ri = np.array([[f == "r" for f in feet], [f == "l" for f in feet]], float)
-        return (li, jl, self._support[jl], sum_r, sum_l, np.hstack([sum_r, sum_l]), point_rows,
+        return (li, jl, self._support[jl], sum_r, sum_l, np.hstack([sum_r, sum_l]),
+                -(sum_r[:, 2] + sum_l[:, 2]), point_rows,
                 tuple(f"rolling_{f}" for f in lf), roles, un, ri)
 
     def _point_constraints(self, f_all, loaded, J, kin) -> _Constraints:
@@ -1146,7 +1156,7 @@ class Decomposer:
             if len(self._point_cache) > 256:
                 self._point_cache.clear()
             self._point_cache[key] = plan
-        li, rows, take, sum_r, sum_l, sum_rl, names, roles, un = plan
+        li, rows, take, sum_r, sum_l, sum_rl, fz_rows, names, roles, un = plan
         n = len(li)
         if n:
             cJ = self.paths.contact_J  # every contact point's x, y, z rows (MusclePaths.geometry)
@@ -1162,7 +1172,7 @@ class Decomposer:
             un_tau = np.einsum("nik,ni->k", Ju, fu)
             un_r, un_l = fu[ur].sum(axis=0), fu[ul_].sum(axis=0)
         fr, fl = self._foot_sum @ f_all  # each foot's measured force (all its points)
-        return _Constraints(Jl, drift, sum_r, sum_l, sum_rl, None, names, fr, fl, un_tau, un_r,
+        return _Constraints(Jl, drift, sum_r, sum_l, sum_rl, fz_rows, None, names, fr, fl, un_tau, un_r,
                             un_l, roles)
 
     def _point_plan(self, loaded, applied):
@@ -1187,7 +1197,7 @@ class Decomposer:
         take = (3 * li[:, None] + np.arange(3)).reshape(-1)  # the rows of paths.contact_J
         if np.array_equal(take, np.arange(3 * len(self.contact_names_))):
             take = None  # all of them, in order
-        return (li, rows, take, sum_r, sum_l, np.hstack([sum_r, sum_l]),
+        return (li, rows, take, sum_r, sum_l, np.hstack([sum_r, sum_l]), -(sum_r[:, 2] + sum_l[:, 2]),
                 tuple(self.contact_names_[i] for i in li), roles, un)
 
     def _foot_body(self, foot: str) -> str:

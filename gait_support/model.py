@@ -108,19 +108,23 @@ class LigamentTorques:
         self.par = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper,
                               x.damping] for x in ligaments], float).reshape(-1, 7)
         self._cols = tuple(np.ascontiguousarray(c) for c in self.par.T)
-        lo, hi, _, bl, _, bu, _ = self._cols
+        lo, hi, kl, bl, ku, bu, c = self._cols
+        nl = len(self.idx)
+        self._idx2 = np.concatenate([self.idx, self.idx])
         self._rate = np.concatenate([-bl, bu])
         self._at = np.concatenate([lo, hi])
+        # the exponentials' stiffnesses onto their coordinates (2·nl × n), and the damping per
+        # coordinate (summed where several ligaments share one)
+        self._k = np.zeros((2 * nl, n))
+        self._k[np.arange(2 * nl), self._idx2] = np.concatenate([kl, -ku])
+        self._c = np.bincount(self.idx, weights=c, minlength=n) if nl else np.zeros(n)
 
     def __call__(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         if not len(self.idx):
             return np.zeros(self.n)
-        x, xd = q[self.idx], qd[self.idx]
-        _, _, kl, _, ku, _, c = self._cols
         # both exponentials in one call: exp(−b_lower(q − lower)) and exp(b_upper(q − upper))
-        e = np.exp(self._rate * (np.concatenate([x, x]) - self._at))
-        t = kl * e[:len(x)] - ku * e[len(x):] - c * xd
-        return np.bincount(self.idx, weights=t, minlength=self.n)
+        e = np.exp(self._rate * (q[self._idx2] - self._at))
+        return e @ self._k - self._c * qd
 
 
 @dataclass(frozen=True)
