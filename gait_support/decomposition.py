@@ -808,7 +808,6 @@ class Decomposer:
         self._scale[self.cols.inertial] = 1.0
         self._fpos = np.arange(self.cols.muscles.start, self.cols.muscles.stop)
         self._apos = np.arange(self.cols.actuators.start, self.cols.actuators.stop)
-        self._per_newton = np.full(self.k, np.nan)
         self._point_cache: dict = {}
         self._last_names = (None,) * 5
         self._qmap_identity = np.arange(model.n)
@@ -947,8 +946,8 @@ class Decomposer:
             scale[self._apos[amap]] = -st.actuator_forces
         lamT = lam.T
         pf = lamT * scale[:, None]  # each contributor's force at each row
-        per_newton = self._per_newton.copy()  # (Fig. 5: the vertical GRF per newton of force)
-        np.dot(lamT[c.muscles], con.fz_rows, out=per_newton[c.muscles])
+        per_newton = con.fz_rows @ lam  # (Fig. 5: the vertical GRF per newton; muscles only)
+        per_newton[c.muscles.stop:] = np.nan
         # per-contributor forces on each foot (k, 6: right xyz, left xyz): the sum of the rows
         F6 = pf @ con.sum_rl
         if tau_U is not None:

@@ -94,12 +94,12 @@ class GaitState:
                 raise StateError(f"{name}: {len(arr)} values for {want} {names}")
             if want > max_len:
                 raise StateError(f"{name}: {len(arr)} values, more than {max_len}")
-        # one pass over every value (vectors, then (n, 3) arrays): NaN or inf fails the test
-        if not (np.isfinite(np.concatenate((self.q, self.qd, self.qdd, self.muscle_forces,
-                                            self.actuator_forces))).all()
-                and np.isfinite(np.concatenate((self.contact_positions, self.contact_forces,
-                                                self.foot_forces, self.foot_cops,
-                                                self.foot_torques))).all()):
+        # one pass over every value: x·x is finite only if every x is (a NaN or inf makes it NaN
+        # or inf; a finite overflow is then cleared by the per-field check)
+        x = np.concatenate((self.q, self.qd, self.qdd, self.muscle_forces, self.actuator_forces,
+                            self.contact_positions, self.contact_forces, self.foot_forces,
+                            self.foot_cops, self.foot_torques), axis=None)
+        if not math.isfinite(x @ x):
             for name, arr, _, _ in checks:
                 if not np.all(np.isfinite(arr)):
                     raise StateError(f"{name}: not finite (NaN or inf)")
