@@ -463,10 +463,12 @@ class MusclePaths:
                                  [self._contact_sup, np.zeros((len(self._contact_sup), nmv))]])
         fa, fb = self.rows.flat[self.seg_a], self.rows.flat[self.seg_b]  # (S, 3) each
         one = np.full_like(fa, self._one)
-        # (b, a[_C1], a, a[_C2]) · (1, b[_C2], 1, b[_C1]), halves subtracted: (b − a, a × b)
-        self._seg_take = np.concatenate([
+        # (b, a[_C1], a, a[_C2]) · (1, b[_C2], 1, b[_C1]), halves subtracted: (b − a, a × b);
+        # laid out (factor, half, row, 6) so that both steps work on contiguous blocks
+        take = np.concatenate([
             np.concatenate([fb, fa[:, _C1], fa, fa[:, _C2], one, fb[:, _C2], one, fb[:, _C1]],
                            axis=1), self._contact_take])
+        self._seg_take = np.ascontiguousarray(take.reshape(-1, 2, 2, 6).transpose(1, 2, 0, 3))
         self._nseg = len(self.seg_b)
         self._active = active
 
@@ -520,8 +522,8 @@ class MusclePaths:
         # the segments' lines (u, a × u) = (b − a, a × b)/L (and the contact points' axis lines)
         # from one take, one product and one difference; then against the twists of J's columns
         Z = prod.take(self._seg_take)
-        X = Z[:, :12] * Z[:, 12:]
-        line = X[:, :6] - X[:, 6:]
+        X = Z[0] * Z[1]
+        line = X[0] - X[1]
         L = np.sqrt(np.einsum("si,si->s", line[:, :3], line[:, :3]))
         line /= L[:, None]
         nv = J.shape[1]
