@@ -344,7 +344,12 @@ def _swing_correction(s, h, y0, y1, tau_v, tau_a, tau_v1=None, tau_a1=None):
 @dataclass
 class WalkParameters:
     """Timing and shape of the simulated walk (fractions of the gait cycle unless stated)."""
-    speed: float = 1.3  # m/s
+    # m/s: 0.605 m steps at 109 steps/min. The designed GRF below (single-foot peaks 1.18 BW,
+    # valley 0.80 BW) is that of a ~1.1 m/s walk (the shared OpenSim trial subject01_walk1 at
+    # 1.12 m/s: peaks 1.07-1.13, valley 0.80 BW), and on this model the double-support reach of
+    # the two legs, which sets the pelvis height and so the stance knee's crouch, grows with the
+    # step length (see the module docstring: 1.3 m/s, 0.715 m steps, crouched the knee to 47 deg)
+    speed: float = 1.1
     cycle_time: float = 1.1  # s (two steps)
     stance: float = 0.60  # toe off of the same foot
     foot_flat: float = 0.08
@@ -382,9 +387,10 @@ class WalkParameters:
     contact_weight: float = 1.0e-6
     hard_weight: float = 1.0e12  # a coordinate without any actuator
     mu: float | None = None  # friction coefficient (default: the model's spring law, 0.8)
-    # muscle cost weights: "volume" (w_i ∝ F_max,i · l_opt,i, a fibre-volume-weighted activation
-    # cost, the static analogue of the seed's metabolic-energy criterion) or "none" (Σ (F/F_max)²)
-    muscle_weighting: str = "none"
+    # muscle cost weights (:func:`muscle_weights`): "strength" (w_i ∝ F_max,i: Σ F_i²/F_max,i, the
+    # criterion that does not change when a muscle is modelled as several actuators), "volume"
+    # (w_i ∝ F_max,i · l_opt,i, fibre volume) or "none" (Σ (F/F_max)², one unit per actuator)
+    muscle_weighting: str = "strength"
     # exponent of the activation cost Σ w_i a_i^p: 2 (the seed's companion static optimization,
     # Anderson & Pandy 2001) or 3 (Crowninshield & Brand 1981, "endurance"), solved by IRLS
     muscle_cost_power: float = 2.0
@@ -1415,8 +1421,20 @@ class WalkDesign:
 # --------------------------------------------------------------------------------------------
 # Forces per frame: static optimization with contact forces (bounded least squares)
 # --------------------------------------------------------------------------------------------
-def muscle_weights(model: Model, kind: str = "volume") -> np.ndarray:
+def muscle_weights(model: Model, kind: str = "strength") -> np.ndarray:
     """Per-muscle weights w_i of the activation cost Σ w_i (F_i/F_max,i)², mean 1 over the muscles.
+
+    "strength" (the default): w_i ∝ F_max,i, so the cost is Σ F_i²/F_max,i ∝ Σ PCSA_i σ_i² (the
+    squared fibre stress summed over the muscles' cross-sections, F_max ∝ PCSA). Why: the plain
+    Σ a_i² counts every *actuator* once, so its answer depends on how a model divides muscles into
+    actuators — a muscle split into n equal parts costs n times as much at the same activation.
+    This model lumps the vasti into one actuator of 4530 N and soleus into one of 2839 N, but
+    splits gastrocnemius into two heads (1113 + 488 N) and gluteus maximus into three parts; the
+    seed's 54-muscle model divided them otherwise. Σ F_max,i a_i² is the same however a muscle is
+    divided (the parts' F_max add up), and for muscles sharing one joint it makes the forces
+    proportional to F_max · moment arm (the plain criterion: to F_max² · moment arm, which favours
+    the largest actuators quadratically). On the bundled walk it moves soleus/gastrocnemius
+    support over late stance from 5.3 to 2.5 (8.6 to 4.0 at 1.3 m/s).
 
     "volume": w_i ∝ F_max,i · l_opt,i, the muscle's fibre volume (PCSA ∝ F_max times optimal fibre
     length), so the cost is a volume-weighted sum of squared activations. Metabolic rate scales
@@ -1427,9 +1445,13 @@ def muscle_weights(model: Model, kind: str = "volume") -> np.ndarray:
     nm = len(model.muscles)
     if kind == "none":
         return np.ones(nm)
-    if kind != "volume":
-        raise ValueError(f"muscle_weighting: 'volume' or 'none', not {kind!r}")
-    v = np.array([m.max_isometric_force * m.optimal_fiber_length for m in model.muscles], float)
+    if kind == "strength":
+        v = np.array([m.max_isometric_force for m in model.muscles], float)
+    elif kind == "volume":
+        v = np.array([m.max_isometric_force * m.optimal_fiber_length for m in model.muscles],
+                     float)
+    else:
+        raise ValueError(f"muscle_weighting: 'strength', 'volume' or 'none', not {kind!r}")
     ok = np.isfinite(v) & (v > 0)
     if not ok.any():
         return np.ones(nm)
@@ -1591,7 +1613,7 @@ def simulate_walk(model: Model | None = None, duration: float | None = None, rat
     """Simulate normal walking on ``model`` (default: the embedded default model).
 
     duration: s of states (default: one gait cycle extended so each foot's whole stance is in,
-    ~1.25 s); rate: Hz; speed: m/s (default: the construction's, 1.3 for "grf");
+    ~1.25 s); rate: Hz; speed: m/s (default: the construction's, 1.1 for both);
     construction: "grf" or "kinematics" (see the module docstring; ignored when ``params`` is
     given). The states start at the instant just before right heel strike, time 0.
     """

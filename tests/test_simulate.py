@@ -165,10 +165,10 @@ def test_grf_shape(model, walk):
 
 def test_timing(model, walk):
     _, p, states = walk
-    assert p.cycle_time == pytest.approx(1.1) and p.speed == pytest.approx(1.3)
+    assert p.cycle_time == pytest.approx(1.1) and p.speed == pytest.approx(1.1)
     assert states[1].time - states[0].time == pytest.approx(1 / 200.0)
     i, j = model.coordinate_index["pelvis_tx"], 220  # one cycle later (periodic design)
-    assert abs(states[j].q[i] - states[0].q[i]) / 1.1 == pytest.approx(1.3, rel=1e-6)
+    assert abs(states[j].q[i] - states[0].q[i]) / 1.1 == pytest.approx(p.speed, rel=1e-6)
     assert np.allclose(states[j].q[i + 1:], states[0].q[i + 1:], atol=1e-9)
 
 
@@ -209,22 +209,34 @@ def test_bundled_bag_is_this_walk(model, walk):
     bag = list(read_states(BAG))
     states = walk[2]
     assert len(bag) == len(states)
+    feet = np.array(states[0].contact_feet)
+    bw = model.body_weight
     for a, b in zip(bag[::10], states[::10]):
         assert a.time == pytest.approx(b.time, abs=1e-9)
         assert np.allclose(a.q, b.q, atol=1e-9) and np.allclose(a.qdd, b.qdd, atol=1e-6)
-        assert np.allclose(a.contact_forces, b.contact_forces, atol=1e-3 * model.body_weight)
+        assert np.allclose(a.muscle_forces, b.muscle_forces, atol=1e-3 * bw)
+        # each foot's resultant is unique; how it is split among the foot's loaded points is
+        # decided only by the small regularization of the friction-cone weights, so the split can
+        # move by a few newtons with the BLAS summation order (threads): compared loosely
+        for f in "rl":
+            on = feet == f
+            assert np.allclose(a.contact_forces[on].sum(0), b.contact_forces[on].sum(0),
+                               atol=1e-5 * bw)
+        assert np.allclose(a.contact_forces, b.contact_forces, atol=1e-2 * bw)
 
 
 def test_static_optimization_options_keep_the_equations(model):
-    """The alternative criteria (cubed activations by IRLS, fibre-volume weights) still give forces
-    within their bounds that satisfy the equations of motion (the actuators take the remainder)."""
+    """The alternative criteria (cubed activations by IRLS, fibre-volume weights, unweighted
+    squared activations) still give forces within their bounds that satisfy the equations of
+    motion (the actuators take the remainder)."""
     from dataclasses import replace
     from gait_support.simulate import ForceSolver
     p = WalkParameters(grid=110, iterations=3, height_iterations=2)
     d = WalkDesign(model, p).build()
     fmax = np.array([m.max_isometric_force for m in model.muscles])
     base = simulate_walk(model, params=p, design=d, duration=0.04)
-    for kw in ({"muscle_cost_power": 3.0}, {"muscle_weighting": "volume"}):
+    for kw in ({"muscle_cost_power": 3.0}, {"muscle_weighting": "volume"},
+               {"muscle_weighting": "none"}):
         pk = replace(p, **kw)
         states = simulate_walk(model, params=pk, design=d, duration=0.04)
         solver = ForceSolver(model, d.kin, pk)
@@ -280,6 +292,19 @@ def test_kinematics_construction_keeps_the_physics(model):
     ph = np.mod(d.phase(d.ts, "r"), 1.0)
     knee = np.rad2deg(sg * d.Q[(ph > p.foot_flat) & (ph < p.heel_off), ik])
     assert knee.max() < 33.0
+
+
+def test_strength_weights_do_not_depend_on_how_a_muscle_is_divided(model):
+    """The default weights are w_i ∝ F_max,i (mean 1), so a muscle divided into actuators whose
+    F_max add up costs the same at the same activation (with w_i = 1, n parts cost n times)."""
+    from gait_support.simulate import muscle_weights
+    w = muscle_weights(model, "strength")
+    fmax = np.array([m.max_isometric_force for m in model.muscles])
+    assert np.allclose(w / fmax, (w / fmax)[0]) and w.mean() == pytest.approx(1.0)
+    assert WalkParameters().muscle_weighting == "strength"
+    assert np.array_equal(muscle_weights(model, "none"), np.ones(len(model.muscles)))
+    with pytest.raises(ValueError):
+        muscle_weights(model, "pcsa")
 
 
 def test_unknown_construction_is_refused(model):
