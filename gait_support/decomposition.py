@@ -1087,27 +1087,24 @@ class Decomposer:
             if len(self._foot_cache) > 256:
                 self._foot_cache.clear()
             self._foot_cache[key] = plan
-        li, jl, sup, sum_r, sum_l, sum_rl, fz_rows, point_rows, names, roles, un, ri = plan
+        li, jl, sup4, tp, tp_at, sum_r, sum_l, sum_rl, fz_rows, point_rows, names, roles, un, \
+            ri = plan
         nv = J.shape[1]
         if len(li):
             P = cop[li]
-            n = len(li)
-            Tp = np.zeros((n, 3, 6))  # [1 | −p̃]: the points' linear Jacobians are Tp J
-            Tp[:, :, :3] = np.eye(3)
-            Tp.reshape(-1)[18 * np.arange(n)[:, None] + _TRANSFER_AT] = (P[:, _TRANSFER_OF]
-                                                                         * _TRANSFER_SIGN)
-            Je = np.concatenate([(Tp.reshape(3 * n, 6) @ J) * np.repeat(sup, 3, axis=0),
-                                 J[5][None, :] * sup])
+            Tp = tp.copy()  # [1 | −p̃] of each point, then e_z's spin row: the rows are Tp J
+            Tp.reshape(-1)[tp_at] = P[:, _TRANSFER_OF] * _TRANSFER_SIGN
+            Je = (Tp @ J) * sup4
             # the material points at the centres of pressure: R[K | c] (Rᵀ(P − t), 1)
             Q, aa = kin._fields(jl, angular=True)
-            local_h = np.ones((n, 4))
-            local_h[:, :3] = np.einsum("nji,nj->ni", kin.rot[jl], P - kin.trans[jl])
-            drift = np.concatenate([np.einsum("nij,nj->ni", Q, local_h).reshape(-1), aa[:, 2]])
+            local = ((P - kin.trans[jl])[:, None, :] @ kin.rot[jl])[:, 0]  # Rᵀ(P − t)
+            drift = np.concatenate([((Q[:, :, :3] @ local[:, :, None])[:, :, 0]
+                                     + Q[:, :, 3]).reshape(-1), aa[:, 2]])
         else:
             Je, drift = np.zeros((0, nv)), np.zeros(0)
         un_tau, un_r, un_l = None, np.zeros(3), np.zeros(3)
         for i, foot, jid in un:  # loads below the threshold: applied forces and free moments
-            if not (F[i].any() or st.foot_torques[i].any()):
+            if not (np.count_nonzero(F[i]) or np.count_nonzero(st.foot_torques[i])):
                 continue
             s_ = self._support[[jid]]
             Jp = _point_jacobians(J, cop[i][None, :], s_)[0]
@@ -1143,7 +1140,15 @@ class Decomposer:
             roles[foot] = {"heel"}
         un = [(i, feet[i], m.bodies[bodies[i]].joint_id) for i in np.nonzero(~loaded)[0]]
         ri = np.array([[f == "r" for f in feet], [f == "l" for f in feet]], float)
-        return (li, jl, self._support[jl], sum_r, sum_l, np.hstack([sum_r, sum_l]),
+        # the rows' twists: x, y, z at each point ([1 | −p̃], −p̃ filled in per frame), then each
+        # point's spin about the vertical; and the supports of their joints
+        tp = np.zeros((4 * n, 6))
+        tp[np.arange(3 * n), np.tile(np.arange(3), n)] = 1.0
+        tp[3 * n + np.arange(n), 5] = 1.0
+        tp_at = 18 * np.arange(n)[:, None] + _TRANSFER_AT[None, :]
+        sup = self._support[jl]
+        sup4 = np.concatenate([np.repeat(sup, 3, axis=0), sup])
+        return (li, jl, sup4, tp, tp_at, sum_r, sum_l, np.hstack([sum_r, sum_l]),
                 -(sum_r[:, 2] + sum_l[:, 2]), point_rows,
                 tuple(f"rolling_{f}" for f in lf), roles, un, ri)
 
