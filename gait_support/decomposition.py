@@ -977,7 +977,7 @@ class Decomposer:
 
         δ = 0: A = G Gᵀ by pivoted Cholesky (LAPACK dpstrf), G of full column rank r (pivots
         below rcond·max diag(A) are the redundant rows), and A⁺ = G (GᵀG)⁻² Gᵀ = H Hᵀ with
-        H = G (GᵀG)⁻¹ = G V⁻¹V⁻ᵀ, GᵀG = VᵀV.
+        H = G (GᵀG)⁻¹ = G V⁻¹V⁻ᵀ, GᵀG = VᵀV; A⁻¹ from the factor itself when r is A's size.
         """
         if A.size == 0:
             return np.zeros_like(A)
@@ -992,6 +992,10 @@ class Decomposer:
         nr = len(A)
         if self._tril is None or len(self._tril) < nr:
             self._tril = np.tri(max(nr, 64))
+        if rank == nr:  # full rank: A⁻¹ = XᵀX, X = L⁻¹P (PAPᵀ = LLᵀ)
+            Li, info = _dtrtri(c, lower=1)
+            X = (Li * self._tril[:nr, :nr])[:, np.argsort(piv)]
+            return X.T @ X
         G = (c[:, :rank] * self._tril[:nr, :rank])[np.argsort(piv)]
         V, info = _dpotrf(G.T @ G, lower=0, clean=1)
         Vi, info = _dtrtri(V, lower=0)

@@ -429,10 +429,11 @@ class _CubicStack:
         self.rows = np.arange(F) * n
 
     def __call__(self, x, order: int = 1):
+        """(order + 1, F): the values, then each derivative, of every function."""
         x = np.asarray(x, float)
-        at = self.rows + (self.start <= x[:, None]).sum(axis=1)  # each function's piece
+        at = self.rows + np.add.reduce(self.start <= x[:, None], axis=1)  # each function's piece
         dx = x - self.origin[at]
-        return tuple((self.coef[at, :order + 1] @ (dx[:, None] ** _POWERS)[:, :, None])[..., 0].T)
+        return np.einsum("fij,fj->if", self.coef[at, :order + 1], dx[:, None] ** _POWERS)
 
     @classmethod
     def of(cls, functions):
