@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dpotrf as _dpotrf, dpstrf as _dpstrf, dtrtri as _dtrtri
+from scipy.sparse import csr_array
 
 from .model import (ACTUATOR, CONTACT, GRAVITY_KIND, INERTIAL, LIGAMENT, MUSCLE, VELOCITY,
                     LigamentTorques, Model)
@@ -431,8 +432,8 @@ class MusclePaths:
         self.support = support_matrix(model)
 
     # what _segments builds for one pattern of active points (cached per pattern)
-    _SEG_ATTRS = ("seg_b", "seg_a", "seg_m", "incidence", "_seg_first", "_sup_ba", "_seg_take",
-                  "_active", "_nseg")
+    _SEG_ATTRS = ("seg_b", "seg_a", "seg_m", "incidence", "_incidence", "_seg_first", "_sup_ba",
+                  "_seg_take", "_active", "_nseg")
 
     def _segments(self, active: np.ndarray):
         """Segments between consecutive active points of each muscle, and the incidence matrix."""
@@ -445,6 +446,7 @@ class MusclePaths:
         self.seg_m = self.owner[self.seg_b]
         self.incidence = np.zeros((self.nm, len(self.seg_b)))
         self.incidence[self.seg_m, np.arange(len(self.seg_b))] = 1.0
+        self._incidence = csr_array(self.incidence)  # (one entry per column: sparse is faster)
         # segments are in muscle order: a muscle's sum is a reduceat from its first segment
         # (None when a muscle has no segment: then the incidence product)
         counts = np.bincount(self.seg_m, minlength=self.nm)
@@ -537,7 +539,7 @@ class MusclePaths:
         S = self._nseg
         if self.nc:
             self.contact_J = dseg[S:, :nv]
-        dldq = self.incidence @ dseg[:S]  # (faster than a 2-D reduceat at this size)
+        dldq = self._incidence @ dseg[:S]  # each muscle's sum over its segments
         lengths = (np.add.reduceat(L[:S], self._seg_first) if self._seg_first is not None
                    else self.incidence @ L[:S])
         if not nmv:
