@@ -63,65 +63,100 @@ metatarsal-off phase; the MTP ligament's moment in late stance is taken by the m
 
 **The bundled walk** ``bags/normal_walk.mcap`` was made with
 ``.venv/bin/gait-support simulate --output bags/normal_walk.mcap`` (defaults: default model,
-1.3 m/s, 1.1 s cycle, 200 Hz, 251 states over 1.25 s from just before right heel strike; 5–15 s on
-one core, most of it the design). Its numbers (right foot; ``summarize`` and the actuators):
-vertical GRF peaks 1.18 / 1.17 BW, mid-stance valley 0.80 BW, total GRF ≤ 1.19 BW with at most
-0.03 BW change per frame; pelvis residual RMS 1.04 % BW (largest: pelvis_rotation 66 N m,
-pelvis_tx/ty 19 N, just after the other foot's toe off); largest reserves hip flexion 75 N m
-(early swing), hip rotation 49, mtp 46 (late stance / early swing: the MTP ligament, the toe
-point being unloaded), subtalar 40, hip adduction 25, knee 12, ankle 9 N m; loaded points within
-1e-7 m of the ground and not slipping, swing points at most 0.1 mm below it; decomposition
-closure ~1e-14 BW.
+1.1 m/s, 1.1 s cycle (109 steps/min, 0.605 m steps), 200 Hz, 251 states over 1.25 s from just
+before right heel strike; ~10 s on one core, most of it the design). Its numbers (right foot;
+``summarize`` and the actuators): vertical GRF peaks 1.18 / 1.17 BW, mid-stance valley 0.80 BW,
+total GRF 0.80–1.19 BW with at most 0.026 BW change per frame; pelvis residual RMS 0.64 % BW
+(largest: pelvis_rotation 44 N m, pelvis_tx 15 N, at the other foot's toe off); largest reserves
+hip flexion 111 N m (early swing), hip rotation 43, mtp 42 (late stance / early swing: the MTP
+ligament, the toe point being unloaded), hip adduction 17 N m; loaded points within 1e-8 m of the
+ground and slipping < 3e-8 m per frame, swing points at most 0.5 µm below it; decomposition
+closure ~1e-14 BW. Stance knee (right): 26° at heel strike, 26–35° to the other foot's toe off,
+28–37° from there to heel off, 26–42° in late stance; ankle dorsiflexion up to 29° (t = 0.515 s),
+MTP extension 42° at toe off.
+
+Why 1.1 m/s (``speed``; 1.3 m/s until this version): the designed GRF (single-foot peaks 1.18 BW,
+valley 0.80 BW) is the GRF of a slowish walk — the shared OpenSim trial subject01_walk1 (~1.12 m/s,
+the heel marker's speed in stance on a treadmill, 1.24 s cycle) has single-foot peaks 1.07–1.13 BW
+and a 0.80 BW valley — and on this model the crouch of the stance knee comes from the
+double-support reach of the two legs, which grows with the step length: with this GRF, 1.3 / 1.25 /
+1.2 / 1.15 / 1.1 m/s (0.715–0.605 m steps) give a mid-stance knee of 39–47 / 37–44 / 34–42 / 31–39
+/ 28–37° and meet 5 / 6 / 7 / 8 / 8 of the 10 findings (strength-weighted criterion below). At 1.1
+m/s the normative angles' own pelvis excursion (the height at which the stance legs' exact-IK
+angles are nearest normative, :meth:`WalkDesign.stance_heights` on this walk's horizontal path:
+0.900 m at heel strike, 0.930 m at 30 % of the cycle) is 3.0 cm, the designed GRF's 3.2 cm: the two
+now agree, and what is left of the crouch is the whole path lying 2.2–2.4 cm below those heights in
+mid-stance (the mean height is set so that the knee is at ``min_knee_flexion``, 25°, at heel
+strike) and 2.7–4.5 cm below from 40 to 50 % (the trailing leg in terminal stance: the COM falls
+toward the double support while the normative late-stance leg, knee 5–10°, would keep it up; the
+leading leg's reach at heel strike caps the double-support height). At 1.3 m/s those heights rose
+5.6 cm from heel strike to mid-stance against the GRF's 3.2 cm.
 
 Static-optimization options (``WalkParameters``; the defaults make the bundled walk):
-``muscle_cost_power`` = 2 (Σ w_i a_i², a = F/F_max, the criterion Anderson & Pandy (2001)
-found practically equivalent to dynamic optimization for gait) or 3 (Crowninshield & Brand 1981,
-solved by iteratively reweighted least squares, ``muscle_cost_iterations``); ``muscle_weighting``
-= "none" (w_i = 1) or "volume" (w_i ∝ F_max,i · l_opt,i, fibre volume: the static analogue of a
-metabolic-energy cost). Neither alternative is the default because neither brings the late-stance
-soleus/gastrocnemius ratio near the seed's ~2 on this walk (SOL/GAS over HO→TO: squared 8.6,
-cubed 5.1, volume-weighted 11.2; see below) and both change a published criterion for no other
-gain. Force–length–velocity scaling (F ≤ F_max·f_l·f_v) is not used: with rigid tendons the
-default model's tendon slack lengths give soleus, gastrocnemius and vasti fibre lengths of
-1.5–2.3 l_opt over the walk (the slack lengths are not fitted to this model's paths), where f_l
-falls from ~0.3 to ~0, so the scaled problem would leave plantarflexion and knee extension to the
-reserves unless the model's tendons were refitted first.
+``muscle_weighting`` = "strength" (the default: Σ w_i a_i² with w_i ∝ F_max,i, i.e.
+Σ F_i²/F_max,i — see :func:`muscle_weights`: it does not change when a muscle is modelled as
+several actuators, which the plain Σ a_i² does; this model has the vasti and soleus as one actuator
+each but gastrocnemius as two heads and gluteus maximus as three parts), "none" (w_i = 1, the
+criterion Anderson & Pandy (2001) found practically equivalent to dynamic optimization for gait,
+with their own division of the muscles) or "volume" (w_i ∝ F_max,i · l_opt,i, fibre volume: the
+static analogue of a metabolic-energy cost); ``muscle_cost_power`` = 2 or 3 (Crowninshield &
+Brand 1981, solved by iteratively reweighted least squares, ``muscle_cost_iterations``).
+Soleus/gastrocnemius support over HO→TO (the seed: ~2): on this walk "strength" 2.51, "none" 5.33;
+on the former 1.3 m/s walk "strength" 4.02, "none" 8.6, cubed 5.1, "volume" 11.2; on the
+kinematics-first walk "strength" 2.10, "none" 4.7. Force–length–velocity scaling (F ≤
+F_max·f_l·f_v) is not used: with rigid tendons the default model's tendon slack lengths give
+soleus, gastrocnemius and vasti fibre lengths of 1.5–2.3 l_opt over the walk (the slack lengths
+are not fitted to this model's paths), where f_l falls from ~0.3 to ~0, so the scaled problem
+would leave plantarflexion and knee extension to the reserves unless the model's tendons were
+refitted first.
 
 **The seed's findings on the bundled walk** (``gait-support decompose bags/normal_walk.mcap -o
-x.mcap && gait-support check-findings x.mcap``; right foot, the left is the same): 5 of 10 met —
-DF give most support before foot flat (0.40 BW mean); GMAX+VAS+GMEDP make the first peak (VAS,
-GMEDP, GMAX the top three, 119 %); gravity ≤ 0.16 BW < 0.5 BW; velocity forces small and negative
-(mean −0.015 BW, largest 0.14 BW); contralateral muscles ≤ 9 %. Not met, and why:
+x.mcap && gait-support check-findings x.mcap``; right foot, the left is the same): 8 of 10 met —
+DF give most support before foot flat (0.39 BW mean); GMAX+VAS+GMEDP make the first peak (VAS,
+GMEDP, GMAX the top three, 117 %); SOL+GAS 55 % of the second peak (VAS 31 %, ligaments −4 %);
+SOL/GAS 2.51 (SOL 0.37 BW, GAS 0.15 BW mean over HO→TO); gravity ≤ 0.19 BW < 0.5 BW; velocity
+forces small and negative (mean −0.013 BW, largest 0.125 BW); contralateral muscles ≤ 9 %;
+muscles + ligaments 73–100 % (10th–90th percentile). Not met, and why:
 
-* *Mid-stance (CTO→HO) by gluteus medius with gravity*: GMED 0.12 BW, gravity 0.11 BW, VAS
-  0.64 BW. The stance knee is crouched (37–46° from foot flat to the other foot's heel strike;
-  normal ~5–20°), so the
-  vasti hold the knee and the skeleton cannot carry weight through a straight leg. The crouch is
-  the geometry of the design, not the optimizer: with the normative knee angles, the stance leg
-  would put the pelvis 0.873 m high at heel strike (leading ankle 0.35 m ahead of the hip) and
-  0.931 m at 29 % of the cycle — a 5.8 cm rise — while the designed vertical GRF (peaks 1.18 /
-  1.17 BW, valley 0.80 BW, 20 % double support) moves the COM 3.2 cm (pelvis 0.851 → 0.883 m).
-  The GRF cannot be made to move it much more and stay normal: with ~1.15 BW in double support the
-  single-support mean must be 0.96 BW, so a deeper valley needs double-support totals of
-  1.28–1.41 BW (tried). The mean height is then set by heel strike, where the knee is nearest to
-  straight (``min_knee_flexion``).
-* *Second peak by SOL+GAS (≥ 50 %)*: 36 % (VAS 31 %, ligaments 21 %). Same cause: the crouched
-  trailing leg dorsiflexes the ankle to 37° at t = 0.5 s (its ligament starts at 25°: 64 N m;
-  at the peak, t = 0.575 s, 34°: 29 N m, with the subtalar joint at 25° (limit 20°: 11 N m; the
-  heel rises about the oblique metatarsal line, 32° by early swing)), so joint ligaments carry up
-  to 0.67 BW of support at t ≈ 0.5 s and the knee still needs its extensors.
-* *SOL ≈ 2 × GAS*: 8.6 (SOL 0.29 BW, GAS 0.03 BW mean over HO→TO). Gastrocnemius also flexes the
-  knee, which needs an extensor moment throughout the crouched late stance; the squared criterion
-  then prefers soleus, and the cubed (5.1) and volume-weighted (11.2) criteria do not change that.
-* *Gravity < 0.1 BW when the foot is not flat*: after heel off it is 0.01–0.03 BW (met; a test),
-  before foot flat it peaks at 0.16 BW at heel strike (0.09 BW of load on the foot) and stays at
-  0.09–0.12 BW for the rest of that window. (The decomposition's FF is when the metatarsal points
-  carry > 1 % BW, 45 ms after the hindfoot is flat: their share rises from zero slope.)
-* *Muscles (+ligaments) 50–95 % of the GRF*: 10th–90th percentile 68–100 % (muscles alone
-  48–112 %): with gravity's share small (≤ 0.16 BW) in a crouch, muscles carry nearly everything.
+* *Mid-stance (CTO→HO) by gluteus medius with gravity*: GMED 0.19 BW, gravity 0.15 BW, VAS
+  0.54 BW. The stance knee is 28–37° there (normal ~5–20°), so the vasti hold the knee. The cause
+  is the height of the pelvis path (above: 2.2–2.4 cm below the normative-angle heights), which is
+  held down by heel strike: the stance knee there is the straightest of the stance, and a
+  straighter one must flex faster just after heel strike (the leg shortens as the hip moves over
+  the planted heel), which the swing knee, extending toward the normative 3°, has to join within
+  ~0.09 s. ``min_knee_flexion`` 18° (1.1 m/s): mid-stance knee 21–33°, GMED 0.26 < VAS 0.45 BW,
+  knee q̈ 584 rad/s², velocity forces 0.16 BW (7 of 10); 12°: 16–31°, GMED 0.30 < VAS 0.39 BW,
+  q̈ 773 rad/s², velocity 0.19 BW, contralateral 17 % (6 of 10). So even a near-normal heel-strike
+  knee leaves the vasti on top in mid-stance while the swing join makes the velocity terms too
+  large; what is needed is a heel-strike join whose knee accelerations are physiological.
+* *Gravity < 0.1 BW when the foot is not flat*: after heel off it is 0.00–0.02 BW (met; a test);
+  before foot flat it is 0.19 BW at heel strike (0.07 BW of load on the foot), falling to 0.10 BW
+  by t = 0.085 s and 0.10–0.12 BW until the decomposition's FF at t = 0.155 s (the metatarsal
+  points then carry > 1 % BW; the hindfoot is flat from t = 0.12 s, but the designed forefoot
+  share rises from zero slope). The mechanism is the seed's: a foot on its heel transmits the
+  shank's load only as far as the heel pivot lies under the ankle. Here the two heel points are
+  2.5 cm behind the ankle centre; at the heel-strike pitch (22° toe up) that puts the ankle 0.3 cm
+  behind the pivot line, so the skeleton can hold gravity up through the heel. With the heel
+  points 2 cm further back (an experiment, not the model: they are estimated points, see the
+  model's notes) gravity is 0.11 BW at heel strike and 0.05–0.06 BW until FF, but the first peak
+  then has DF among its top three (7 of 10). A forefoot share rising at once from foot flat
+  (``met_share`` "prompt", 1 − (1 − x)³) moves FF to the designed foot flat but loads the forefoot
+  so early that soleus enters the first peak and heel off comes at t = 0.305 s (7 of 10).
 
-Tried and rejected (each a full simulate + decompose + check; numbers are the right foot):
-``min_knee_flexion`` 20° (a crouch 2–4° less): knee q̈ 690 rad/s² before heel strike, the swing
+Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
+This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
+1.2 m/s (the same steps take longer; peaks unchanged): 6 and 5 of 10, the knee no straighter (the
+step length, not the cycle time, sets the reach); the pelvis tilted 10° anteriorly or 5°
+posteriorly (``pelvis_tilt_offset``; at 1.3 m/s, unweighted): 5 and 4 of 10 (in this construction
+the tilt moves only the trunk and the hips' angles, not the legs' reach); the single-foot GRF with
+the trailing foot unloading later so that the double-support total reaches 1.32 BW, as in
+subject01 (1.26 BW; valley then 0.71 BW): the COM excursion 3.5 cm, but the COM falls earlier in
+late stance, the knee 41–47° in mid-stance, 4 of 10 (1.3 m/s, unweighted). The former walk
+(1.3 m/s, unweighted criterion, 5 of 10: DF, first peak, gravity < 0.5 BW, velocity,
+contralateral; mid-stance VAS 0.64 > GMED 0.12 BW, SOL+GAS 36 % of the second peak with the
+crouched trailing ankle on its ligament, SOL/GAS 8.6, gravity 0.16 BW at heel strike, muscles +
+ligaments 68–100 %): ``min_knee_flexion`` 20° (a crouch 2–4° less): knee q̈ 690 rad/s² before
+heel strike, the swing
 heel 1.2 mm below the ground, velocity forces 0.16 BW; 15°: q̈ 1016 rad/s², a 4.3 kN m knee
 reserve (the swing knee joins a fast-flexing near-straight stance knee). Heel rise 50° at toe off
 (``max_heel_rise`` 50, ``heel_rise_span`` 0.30; the normative angles' foot pitch at toe off is 51°):
@@ -158,22 +193,27 @@ ground and slip < 3e-8 m per frame, swing points < 0.05 mm below it, friction co
 residuals 1.02 % BW RMS, knee q̈ ≤ 531 rad/s². Its flaw at toe off: the normative foot pitch
 (~60°) with the toe point kept on the ground extends the MTP to 63°, against its ligament, held
 by a 579 N·m mtp reserve (the decomposition shows ligaments −6 BW, the reserve +6 BW at toe off;
-the GRF-first walk: 44°, 46 N·m); hip flexion reserves reach 150 N·m (75). ``max_heel_rise`` 45°:
+the GRF-first walk: 42°, 42 N·m); hip flexion reserves reach 150 N·m (111). ``max_heel_rise`` 45°:
 MTP 50°, mtp reserve 107 N·m, but hip flexion 200 N·m, residuals 1.31 % BW, GRF 1.22 / 1.22 /
 0.62 BW, the same five findings.
 
 What it gives, measured (right foot): stance knee 21° at heel strike, 30° peak in loading
-response, 20–22° in mid-stance (the GRF-first walk: 27°, 47°, 37–46°); vertical GRF peaks 1.14 /
+response, 20–22° in mid-stance (the GRF-first walk at 1.3 m/s: 27°, 47°, 37–46°; at 1.1 m/s, the
+bundled walk: 26°, 35°, 28–37°); vertical GRF peaks 1.14 /
 1.22 BW, valley 0.65 BW, total 0.65–1.22 BW with up to 0.042 BW change per frame (the GRF-first
-walk: 1.18 / 1.17, 0.80, 0.027) — a normal-looking GRF — but 5 of 10 findings, a different five:
-the dorsiflexors before foot flat, SOL+GAS 80 % of the second peak, gravity ≤ 0.22 BW < 0.5,
-contralateral ≤ 15 %, muscles + ligaments 68–100 %; not met: first peak (VAS, GMEDP, RF on top:
-rectus femoris instead of gluteus maximus), mid-stance (VAS 0.39 > GMED 0.25 BW), SOL/GAS 4.7,
-gravity 0.22 BW at heel strike, velocity forces up to 0.17 BW. Without the COM correction
+walk at 1.3 m/s: 1.18 / 1.17, 0.80, 0.027) — a normal-looking GRF. With the strength-weighted
+criterion it meets 6 of 10: the dorsiflexors before foot flat, SOL+GAS 80 % of the second peak,
+SOL/GAS 2.10, gravity ≤ 0.22 BW < 0.5, contralateral ≤ 15 %, muscles + ligaments 68–100 %; not
+met: first peak (VAS, GMEDP, RF on top, 93 %: rectus femoris instead of gluteus maximus),
+mid-stance (VAS 0.41 > GMED 0.23 BW, gravity 0.18), gravity 0.22 BW at heel strike, velocity
+forces up to 0.17 BW. The variants below were measured with the unweighted criterion (5 of 10,
+SOL/GAS 4.7, mid-stance VAS 0.39 > GMED 0.25 BW). Without the COM correction
 (``com_harmonics`` 0) the GRF peaks at 1.18 / 1.40 BW with 0.15 BW per frame (same five met);
 with 16 harmonics 1.17 / 1.30 BW, 0.050 (same five); ``height_drop`` 8 mm, or 3° instead of
-6° more loading-response knee flexion: the same five (GRF 1.14 / 1.23 and 1.13 / 1.23 BW). Why it is not the bundled walk: it does not
-meet more findings than the GRF-first walk, and every variant that met 6 had an abnormal GRF.
+6° more loading-response knee flexion: the same five (GRF 1.14 / 1.23 and 1.13 / 1.23 BW). Why it
+is not the bundled walk: it meets fewer findings than the GRF-first walk at the same speed (6
+against 8), its toe off needs the 579 N·m mtp reserve, and every variant that met more had an
+abnormal GRF.
 The causes: (1) the geometry of the normative curves on this model does not close in double
 support: at heel strike the leading leg (knee 3°) can only just
 reach the height the trailing leg prefers, at toe off the trailing leg (knee 35°) prefers a height
@@ -208,13 +248,14 @@ What would be needed: swing kinematics whose accelerations are physiological (< 
 normative curves made consistent with this model's segment lengths in double support (a
 smoother height alone, filtered or reach-bounded, was not enough).
 
-Known shortfalls (design, not numerics): |q̈| peaks at 544 rad/s² (knee, just before heel strike:
-the swing knee, extending, must join the stance knee's flexion at +4.9 rad/s within 0.04–0.09 s),
-287 (ankle, also just before heel strike), 243 (hip flexion, early swing), 152 (mtp), the rest < 85; pelvis translations
-< 8 m/s². In early swing the stance knee at toe off (~30°) is still extending relative to the
-normative one (which flexes), and the swing offset removes that ~10 rad/s within 0.22 s. The stance
-knee is held ≥ 25° (``min_knee_flexion``), the toe point is never loaded (no metatarsal-off phase;
-the MTP ligament's ~50 N m at 44° extension is taken by the mtp reserve).
+Known shortfalls (design, not numerics): |q̈| peaks at 441 rad/s² (knee, just before heel strike:
+the swing knee, extending, must join the stance knee's flexion at +2.4 rad/s within 0.04–0.09 s),
+338 (ankle, also just before heel strike), 175 (hip flexion, early swing), 151 (mtp), 110
+(subtalar), the rest < 35; pelvis translations < 5 m/s². In early swing the stance knee at toe off
+(~34°) is still extending relative to the normative one (which flexes), and the swing offset
+removes that within 0.22 s. The stance knee is held ≥ 25° (``min_knee_flexion``), the toe point is
+never loaded (no metatarsal-off phase; the MTP ligament's ~40 N m at 42° extension is taken by the
+mtp reserve).
 """
 from __future__ import annotations
 
@@ -367,6 +408,10 @@ class WalkParameters:
     grid: int = 330  # samples per cycle of the kinematic design
     max_heel_rise: float = 40.0  # deg, the hindfoot's largest toe-down pitch in late stance
     heel_rise_softness: float = 4.0  # deg
+    # the metatarsal points' share of the foot's load from foot flat to heel off: "prompt"
+    # (1 − (1 − x)³: the forefoot, down at foot flat, takes load at once, as the centre of pressure
+    # moves fastest just after the foot is flat) or "smooth" (a quintic step from zero slope)
+    met_share: str = "smooth"
     heel_rocker_lead: float = 0.08  # of the cycle (0: the normative pitch blended from heel strike)
     heel_rise_span: float = 0.32  # of the cycle (0: the normative foot pitch, floored)
     swing_tau_v: float = 0.20  # of the cycle: the stance velocity offset decays after toe off
@@ -726,7 +771,13 @@ class WalkDesign:
             Fo = float(f(pho)) * kappa * self.model.body_weight if pho < end else 0.0
             tot = max(float(self._fz_total(np.mod(t, self.T))), 0.0)
             F = tot * max(F, 0.0) / max(F + max(Fo, 0.0), 1e-12)
-        share = float(_smoothstep((ph - p.foot_flat) / (p.heel_off - p.foot_flat)))
+        x = float(np.clip((ph - p.foot_flat) / (p.heel_off - p.foot_flat), 0.0, 1.0))
+        if p.met_share == "prompt":
+            # the forefoot takes load as soon as it is down: the share rises with nonzero slope
+            # at foot flat and reaches 1 at heel off with zero 1st and 2nd derivatives
+            share = 1.0 - (1.0 - x) ** 3
+        else:  # "smooth": a quintic step, zero slope at foot flat (mets unloaded for ~40 ms)
+            share = float(_smoothstep(x))
         return max(F, 0.0), share
 
     def loaded_sets(self, t, s):
