@@ -228,19 +228,19 @@ class _JointKinematics:
     def _fields(self, joints: list, angular: bool = False):
         """Per joint of ``joints``: the world acceleration field R[K | c] of :meth:`drift` (and,
         if ``angular``, the world angular acceleration R α). [K | c] is linear in the joint's
-        (a, α) and in the products of its (v, ω): one product with :data:`_FIELD`."""
+        (a, α) and in the products of its (v, ω): products with :data:`_FIELD`."""
         if self._views is not None:
-            X = np.concatenate((self._views[2][joints], self._views[3][joints]))
+            U, Aj = self._views[2].take(joints, axis=0), self._views[3].take(joints, axis=0)
         else:
             v, a = self.data.v.tolist(), self.data.a.tolist()
-            X = np.array([v[j].vector for j in joints] + [a[j].vector for j in joints])
-        nu = len(joints)
-        U = X[:nu]
+            U = np.array([v[j].vector for j in joints]).reshape(-1, 6)
+            Aj = np.array([a[j].vector for j in joints]).reshape(-1, 6)
+        nu = len(U)
         uu = (U[:, :, None] * U[:, None, :]).reshape(nu, 36)
-        R = self.rot[joints]
-        Q = R @ (np.concatenate((uu, X[nu:]), axis=1) @ _FIELD).reshape(nu, 3, 4)
+        R = self._H.take(joints, axis=0)[:, :3, :3]
+        Q = R @ (uu @ _FIELD_UU + Aj @ _FIELD_A).reshape(nu, 3, 4)
         if angular:
-            return Q, np.einsum("nij,nj->ni", R, X[nu:, 3:])
+            return Q, (R @ Aj[:, 3:, None])[:, :, 0]
         return Q
 
 
@@ -263,6 +263,7 @@ def _field_map() -> np.ndarray:
 
 
 _FIELD = _field_map()
+_FIELD_UU, _FIELD_A = np.ascontiguousarray(_FIELD[:36]), np.ascontiguousarray(_FIELD[36:])
 
 
 _TRANSFER_OF = np.array([2, 1, 2, 0, 1, 0])  # −p̃ at (0,4) (0,5) (1,3) (1,5) (2,3) (2,4)
@@ -996,9 +997,9 @@ class Decomposer:
             self._tril = np.tri(max(nr, 64))
         if rank == nr:  # full rank: A⁻¹ = XᵀX, X = L⁻¹P (PAPᵀ = LLᵀ)
             Li, info = _dtrtri(c, lower=1)
-            X = (Li * self._tril[:nr, :nr])[:, np.argsort(piv)]
+            X = (Li * self._tril[:nr, :nr]).take(piv.argsort(), axis=1)
             return X.T @ X
-        G = (c[:, :rank] * self._tril[:nr, :rank])[np.argsort(piv)]
+        G = (c[:, :rank] * self._tril[:nr, :rank]).take(piv.argsort(), axis=0)
         V, info = _dpotrf(G.T @ G, lower=0, clean=1)
         Vi, info = _dtrtri(V, lower=0)
         H = G @ (Vi @ Vi.T)
