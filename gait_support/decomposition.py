@@ -527,7 +527,7 @@ class MusclePaths:
         Z = prod.take(self._seg_take)
         X = Z[0] * Z[1]
         line = X[0] - X[1]
-        L = np.sqrt(np.einsum("si,si->s", line[:, :3], line[:, :3]))
+        L = np.sqrt(np.vecdot(line[:, :3], line[:, :3]))
         line /= L[:, None]
         nv = J.shape[1]
         if nmv:  # the moving points' own motion ∂p/∂q_c as twists (∂p/∂q_c, 0) after J's
