@@ -517,7 +517,7 @@ class MusclePaths:
         nmv = len(self.mv_idx)
         if nmv:
             # moving points: their place in the joint frame, and ∂p/∂q_c as a direction (w = 0)
-            vd = np.reshape(self.mv_fun(q[self.mv_x]), (2, 3 * nmv)) @ self._mv_rot_bd
+            vd = np.asarray(self.mv_fun(q[self.mv_x])).reshape(2, 3 * nmv) @ self._mv_rot_bd
             local_h = local_h.copy()
             local_h[self.mv_idx, :3] = vd[0].reshape(nmv, 3) + self.mv_trans
             local_h[self._dir, :3] = vd[1].reshape(nmv, 3)

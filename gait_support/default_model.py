@@ -117,12 +117,13 @@ class Arc:
         wc, ws = (comp == 0).astype(float), (comp == 2).astype(float)  # y (1): constant
         # with e = exp(iφ): r(wc cos φ + ws sin φ) = Re(a0 e), its derivatives Re(a1 e), Re(a2 e)
         a0 = r * (wc - 1j * ws)
-        a1, a2 = a0 * 1j * k, -a0 * k * k
+        a = np.array([a0, a0 * 1j * k, -a0 * k * k])
+        c0 = np.array([c, np.zeros_like(c), np.zeros_like(c)])
 
         def g(x, order: int = 1):
+            """(order + 1, n): the values, then each derivative."""
             e = np.exp(1j * (phi0 + k * x))
-            out = [c + (a0 * e).real, (a1 * e).real, (a2 * e).real]
-            return tuple(out[:order + 1])
+            return (a[:order + 1] * e).real + c0[:order + 1]
         return g
 
     def __repr__(self):
