@@ -819,6 +819,7 @@ class Decomposer:
         self._upper = np.triu(np.ones((model.pin_model.nv,) * 2, dtype=bool))
         self._foot_cache: dict = {}
         self._tril = None
+        self._full_rank: dict = {}  # Delassus matrix size → of full rank last time
         self._all_contacts = tuple(self.contact_names_)
 
     # ---- state → model order -----------------------------------------------------------------
@@ -980,8 +981,8 @@ class Decomposer:
 
         δ = 0: A = G Gᵀ by pivoted Cholesky (LAPACK dpstrf), G of full column rank r (pivots
         below rcond·max diag(A) are the redundant rows), and A⁺ = G (GᵀG)⁻² Gᵀ = H Hᵀ with
-        H = G (GᵀG)⁻¹ = G V⁻¹V⁻ᵀ, GᵀG = VᵀV; A⁻¹ from the factor itself when r is A's size.
-        """
+        H = G (GᵀG)⁻¹ = G V⁻¹V⁻ᵀ, GᵀG = VᵀV; A⁻¹ from the factor itself when r is A's size,
+        or from a plain Cholesky factor when every pivot is 1000× above the threshold."""
         if A.size == 0:
             return np.zeros_like(A)
         if self.regularization > 0.0:
@@ -989,10 +990,19 @@ class Decomposer:
             smax = max(abs(s).max(), 1e-300)
             w = s / (s * s + self.regularization * smax * smax)
             return (V * w) @ V.T
-        c, piv, rank, info = _dpstrf(A, tol=self.rcond * A.diagonal().max(), lower=1)
+        tol = self.rcond * A.diagonal().max()
+        nr = len(A)
+        if self._full_rank.get(nr, True):  # (this size was of full rank last time)
+            # plain Cholesky A = UᵀU, kept only with every pivot far above the rank threshold
+            U, info = _dpotrf(A, lower=0, clean=1)
+            full = info == 0 and U.diagonal().min() ** 2 > 1e3 * tol
+            self._full_rank[nr] = full
+            if full:
+                Ui, info = _dtrtri(U, lower=0)
+                return Ui @ Ui.T
+        c, piv, rank, info = _dpstrf(A, tol=tol, lower=1)
         if rank == 0:
             return np.zeros_like(A)
-        nr = len(A)
         if self._tril is None or len(self._tril) < nr:
             self._tril = np.tri(max(nr, 64))
         if rank == nr:  # full rank: A⁻¹ = XᵀX, X = L⁻¹P (PAPᵀ = LLᵀ)
