@@ -29,6 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT))  # this checkout's package (the nodes run from it too: cwd=ROOT)
 
 import numpy as np  # noqa: E402
 import psutil  # noqa: E402
@@ -92,6 +93,19 @@ def node(name, params, env, log_dir, profile: Path | None = None):
                          start_new_session=True)
     p.log = log_dir / f"{name}.log"
     return p
+
+
+def pin_threads(procs) -> str:
+    """Experiment: the decomposition's Python thread alone on the last CPU, every other thread of
+    the graph (its DDS threads, the replay, the logger) on the others."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return "one CPU: nothing pinned"
+    hot, rest = {cpus[-1]}, set(cpus[:-1])
+    for k, p in procs.items():
+        for t in psutil.Process(p.pid).threads():
+            os.sched_setaffinity(t.id, hot if (k == "decomposition" and t.id == p.pid) else rest)
+    return f"decomposition's Python thread on CPU {cpus[-1]}, the rest on {sorted(rest)}"
 
 
 def wait_log(p, text, timeout=120.0):
@@ -310,7 +324,7 @@ def _counts_from_logs(log_dir: Path) -> dict:
 # --------------------------------------------------------------------------------------------
 def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" / "soak",
         rrd: bool = False, domain_id: int | None = None, quiet: bool = False,
-        profile: tuple = ()) -> dict:
+        profile: tuple = (), fastdds_profile: str | None = None, pin: bool = False) -> dict:
     from gait_support.rosenv import child_environment
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -320,11 +334,15 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
     bag_path = out_dir / f"walk_{rate_hz:g}hz.mcap"
     n_states, src = make_bag(bag_path, rate_hz)
     say(f"soak: {src}: {n_states} states per loop, {duration:g} s at {rate_hz:g} Hz")
-    if domain_id is None and not os.environ.get("ROS_DOMAIN_ID"):
-        from conftest import claim_domain_id  # the tests' lock: a domain no other run uses
+    if domain_id is None:
+        # the tests' lock: a domain no other run uses (not $ROS_DOMAIN_ID: scripts/ros_env.sh
+        # sets 0, which a demo, a test or another soak on this machine may be using too)
+        from conftest import claim_domain_id
         domain_id = claim_domain_id()
     env = child_environment(domain_id=domain_id, log_dir=str(out_dir / "ros_log"))
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if fastdds_profile:  # another Fast DDS profile (to compare transports); the nodes keep it
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(Path(fastdds_profile).resolve())
     mcap = out_dir / "support.mcap"
     procs = {}
     prof = {k: (out_dir / f"{k}.prof" if k in profile else None)
@@ -341,8 +359,11 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
                                  prof["replay"])
     if not wait_log(procs["replay"], "states,"):
         raise SystemExit(f"soak: replay did not start:\n{procs['replay'].log.read_text()}")
+    if pin:
+        say("soak: pinned: " + pin_threads(procs))
     sampler = Sampler(procs)
     t0 = time.monotonic()
+    load0 = os.getloadavg()
     cpu0 = psutil.cpu_times()
     udp0 = udp_counters()
     next_print = t0 + 60
@@ -371,10 +392,12 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
         codes["logger"] = stop(procs["logger"], timeout=60)
     busy = sum(cpu1) - sum(cpu0)
     res = {"duration_s": duration, "rate_hz": rate_hz, "source": src, "exit_codes": codes,
+           "domain_id": int(env["ROS_DOMAIN_ID"]),
+           "fastdds_profile": env["FASTDDS_DEFAULT_PROFILES_FILE"],
            "nodes": sampler.report(t0), "cpus": psutil.cpu_count(),
            # the whole machine (other users' jobs too): how much of its CPU was left
            "machine_idle_percent": 100.0 * (cpu1.idle - cpu0.idle) / busy if busy else 0.0,
-           "load_average": os.getloadavg(),
+           "load_average_start": load0, "load_average": os.getloadavg(),
            # the whole machine: UDP datagrams received and dropped (receive buffer full)
            "udp": {k: udp1.get(k, 0) - udp0.get(k, 0) for k in ("InDatagrams", "RcvbufErrors")},
            # of those, the datagrams the graph's own sockets dropped (since each node started)
@@ -420,11 +443,13 @@ def print_report(r: dict):
               f"{v['rss_end_mb']:.1f} MB (growth {v['rss_growth_mb']:+.1f} MB, "
               f"{v['rss_slope_mb_per_min']:+.2f} MB/min, max {v['rss_max_mb']:.1f})")
     print(f"  machine: {r['cpus']} CPUs, {r['machine_idle_percent']:.0f} % idle during the run, "
-          f"load average {' '.join(f'{x:.1f}' for x in r['load_average'])}; UDP datagrams "
+          f"load average {' '.join(f'{x:.1f}' for x in r.get('load_average_start', ()))} at the "
+          f"start, {' '.join(f'{x:.1f}' for x in r['load_average'])} at the end; UDP datagrams "
           f"received {r['udp'].get('InDatagrams', 0)}, dropped (receive buffer full) "
           f"{r['udp'].get('RcvbufErrors', 0)}, by the graph's own sockets "
           f"{r.get('udp_drops_by_node', {})}")
-    print(f"  exit codes {r['exit_codes']}")
+    print(f"  exit codes {r['exit_codes']}; ROS domain {r.get('domain_id')}, Fast DDS profile "
+          f"{r.get('fastdds_profile')}")
 
 
 def main(argv=None) -> int:
@@ -438,9 +463,13 @@ def main(argv=None) -> int:
     a.add_argument("--profile", nargs="*", default=(),
                    choices=("logger", "decomposition", "replay"),
                    help="run these nodes under cProfile (OUT/NODE.prof; slows them down)")
+    a.add_argument("--pin", action="store_true",
+                   help="experiment: the decomposition's Python thread alone on one CPU")
+    a.add_argument("--fastdds-profile", default=None,
+                   help="a Fast DDS XML profile instead of config/fastdds_localhost.xml")
     args = a.parse_args(argv)
     r = run(args.duration, args.rate_hz, Path(args.out), rrd=args.rrd, domain_id=args.domain_id,
-            profile=tuple(args.profile))
+            profile=tuple(args.profile), fastdds_profile=args.fastdds_profile, pin=args.pin)
     print_report(r)
     Path(args.json or Path(args.out) / "soak.json").write_text(json.dumps(r, indent=2))
     return 0 if r["ok"] else 1

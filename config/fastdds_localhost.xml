@@ -5,9 +5,19 @@
   Default participant profile for every node and test (FASTDDS_DEFAULT_PROFILES_FILE points here;
   gait_support.rosenv.ros_environment() and scripts/ros_env.sh set it, together with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that rmw_fastrtps leaves this profile alone).
-  Shared memory for data between processes, UDPv4 only on the loopback interface, no multicast:
-  discovery goes by unicast to initial peers on 127.0.0.1, and participants announce every 0.5 s
-  so a late joiner is found quickly.
+  What it does: discovery and data both go by UDPv4 on 127.0.0.1 (the default unicast locator
+  below is UDP, so the participants announce no shared-memory locator and none is used for data;
+  the SHM transport is declared but carries nothing), no multicast: discovery by unicast to
+  initial peers on 127.0.0.1, and participants announce every 0.5 s so a late joiner is found
+  quickly. Shared-memory data was tried and dropped: after a kill -9 of a node the restarted node
+  got no data for 2-10 s (Fast DDS waits for the dead listener's port health check), against
+  0.4-1.4 s over UDP.
+
+  Socket buffers of 4 MiB (the UDP transport's sendBufferSize / receiveBufferSize): with the
+  kernel default (208 KiB, ~12 ms of the 1 kHz streams) the logger's socket overflowed whenever
+  its receive thread waited a few ms for a CPU, and reliable DDS resent the datagrams late
+  (hundreds of ms, holding back the samples behind them). The kernel caps a request at
+  net.core.rmem_max / wmem_max (4 MiB here); Fast DDS then takes the largest size it can get.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -21,6 +31,8 @@
         <type>UDPv4</type>
         <!-- initial peers are tried on the ports of participant ids 0..31 (default only 0..3) -->
         <maxInitialPeersRange>32</maxInitialPeersRange>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>

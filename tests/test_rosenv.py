@@ -72,6 +72,9 @@ def test_profile_is_loopback_only():
     assert types == ["SHM", "UDPv4"]
     udp = next(descs[i] for i in ids if descs[i].findtext("d:type", namespaces=NS) == "UDPv4")
     assert [a.text for a in udp.findall("d:interfaceWhiteList/d:address", NS)] == ["127.0.0.1"]
+    # socket buffers well above the kernel's default 208 KiB (~12 ms of the 1 kHz streams)
+    for tag in ("sendBufferSize", "receiveBufferSize"):
+        assert int(udp.findtext(f"d:{tag}", namespaces=NS)) >= 2**20, tag
     builtin = rtps.find("d:builtin", NS)
     for lst in ("metatrafficUnicastLocatorList", "initialPeersList"):
         addrs = [a.text for a in builtin.findall(f"d:{lst}/d:locator/d:udpv4/d:address", NS)]
