@@ -126,9 +126,26 @@ muscles + ligaments 73–100 % (10th–90th percentile). Not met, and why:
   the planted heel), which the swing knee, extending toward the normative 3°, has to join within
   ~0.09 s. ``min_knee_flexion`` 18° (1.1 m/s): mid-stance knee 21–33°, GMED 0.26 < VAS 0.45 BW,
   knee q̈ 584 rad/s², velocity forces 0.16 BW (7 of 10); 12°: 16–31°, GMED 0.30 < VAS 0.39 BW,
-  q̈ 773 rad/s², velocity 0.19 BW, contralateral 17 % (6 of 10). So even a near-normal heel-strike
-  knee leaves the vasti on top in mid-stance while the swing join makes the velocity terms too
-  large; what is needed is a heel-strike join whose knee accelerations are physiological.
+  q̈ 773 rad/s², velocity 0.19 BW, contralateral 17 % (6 of 10). Why the straighter knee must
+  flex so fast: the ankle stands nearly over the heel pivot at heel strike (next item), so
+  lowering the foot about the heel moves the ankle forward but hardly down, and the leg must
+  shorten by the knee alone as the hip moves over the heel. With the heel points 2 cm further
+  back (under the model's own calcaneal tuberosity, whose Achilles insertion it places 50 mm
+  behind the ankle; an experiment, not the model) the heel rocker lowers the ankle, the join is
+  gentle and a near-normal heel-strike knee is possible: ``min_knee_flexion`` 8°: knee 16° at
+  heel strike, 13–28° in mid-stance, knee q̈ 455 rad/s², velocity forces 0.08 BW, and mid-stance
+  is met (GMED 0.34 > VAS 0.30 BW, gravity 0.21 and up to 0.30 BW with the foot flat; SOL+GAS
+  61 % of the second peak, SOL/GAS 1.95; also at 1.05 and 1.15 m/s: GMED 0.34 > VAS 0.28–0.30),
+  but then the contralateral muscles reach 16 % (16–19 % over min_knee_flexion 4–8°,
+  speeds 1.05–1.15, ``swing_tau_v`` 0.2–0.25): the swing leg's anterior gluteus medius, recruited
+  as a hip flexor for the early-swing join (hip flexion reserve 139 N m), gives −0.15 BW on the
+  stance foot in mid-stance; with ``swing_tau_v`` 0.3 the hip flexion reserve falls below 44 N m
+  and contralateral to 14 %, but the first peak then has RF in its top three and mid-stance goes
+  back to VAS 0.37 > GMED 0.31 BW. Over these variants the count stays 6–9 of 10 with the set
+  changing at the margins (mid-stance met for min_knee_flexion ≤ 10°, contralateral met for
+  ≥ 10°, the first peak's third group GMAX or DF within a few per cent), so none was kept: the
+  remaining flaw is the swing legs' joins (heel strike and toe off), whose accelerations are not
+  physiological.
 * *Gravity < 0.1 BW when the foot is not flat*: after heel off it is 0.00–0.02 BW (met; a test);
   before foot flat it is 0.19 BW at heel strike (0.07 BW of load on the foot), falling to 0.10 BW
   by t = 0.085 s and 0.10–0.12 BW until the decomposition's FF at t = 0.155 s (the metatarsal
@@ -137,11 +154,17 @@ muscles + ligaments 73–100 % (10th–90th percentile). Not met, and why:
   shank's load only as far as the heel pivot lies under the ankle. Here the two heel points are
   2.5 cm behind the ankle centre; at the heel-strike pitch (22° toe up) that puts the ankle 0.3 cm
   behind the pivot line, so the skeleton can hold gravity up through the heel. With the heel
-  points 2 cm further back (an experiment, not the model: they are estimated points, see the
-  model's notes) gravity is 0.11 BW at heel strike and 0.05–0.06 BW until FF, but the first peak
-  then has DF among its top three (7 of 10). A forefoot share rising at once from foot flat
-  (``met_share`` "prompt", 1 − (1 − x)³) moves FF to the designed foot flat but loads the forefoot
-  so early that soleus enters the first peak and heel off comes at t = 0.305 s (7 of 10).
+  points 2 cm further back (the experiment above; the contact points are estimated, see the
+  model's notes) gravity is 0.11 BW at heel strike and 0.05–0.06 BW until FF (with the
+  heel-strike knee at 16°: 0.106 BW at heel strike), but at the FF frame itself, the first frame
+  with the forefoot loaded, which the check's window includes, the foot is flat and gravity is
+  0.16–0.20 BW; at ``min_knee_flexion`` 25° the first peak then has DF among its top three
+  (7 of 10). A forefoot share rising at once from foot flat (``met_share`` "prompt",
+  1 − (1 − x)³) moves FF to the designed foot flat but loads the forefoot so early that soleus
+  enters the first peak and heel off comes at t = 0.305 s (7 of 10); "cop" (0.3 of that plus 0.7
+  of the quintic step: the forefoot carries ~20 % of the foot's load 0.05 of the cycle after foot
+  flat, as the centre of pressure does): FF at t = 0.12 s, but hamstrings replace gluteus maximus
+  among the first peak's top three (7 of 10).
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
@@ -408,9 +431,10 @@ class WalkParameters:
     grid: int = 330  # samples per cycle of the kinematic design
     max_heel_rise: float = 40.0  # deg, the hindfoot's largest toe-down pitch in late stance
     heel_rise_softness: float = 4.0  # deg
-    # the metatarsal points' share of the foot's load from foot flat to heel off: "prompt"
-    # (1 − (1 − x)³: the forefoot, down at foot flat, takes load at once, as the centre of pressure
-    # moves fastest just after the foot is flat) or "smooth" (a quintic step from zero slope)
+    # the metatarsal points' share of the foot's load from foot flat to heel off: "smooth" (a
+    # quintic step from zero slope: the forefoot is down but below the load threshold for ~40 ms),
+    # "prompt" (1 − (1 − x)³: the forefoot takes load at once) or "cop" (0.7 smooth + 0.3 prompt:
+    # ~20 % on the forefoot 0.05 of the cycle after foot flat); tried, see the module docstring
     met_share: str = "smooth"
     heel_rocker_lead: float = 0.08  # of the cycle (0: the normative pitch blended from heel strike)
     heel_rise_span: float = 0.32  # of the cycle (0: the normative foot pitch, floored)
@@ -772,7 +796,9 @@ class WalkDesign:
             tot = max(float(self._fz_total(np.mod(t, self.T))), 0.0)
             F = tot * max(F, 0.0) / max(F + max(Fo, 0.0), 1e-12)
         x = float(np.clip((ph - p.foot_flat) / (p.heel_off - p.foot_flat), 0.0, 1.0))
-        if p.met_share == "prompt":
+        if p.met_share == "cop":
+            share = 0.7 * float(_smoothstep(x)) + 0.3 * (1.0 - (1.0 - x) ** 3)
+        elif p.met_share == "prompt":
             # the forefoot takes load as soon as it is down: the share rises with nonzero slope
             # at foot flat and reaches 1 at heel off with zero 1st and 2nd derivatives
             share = 1.0 - (1.0 - x) ** 3
