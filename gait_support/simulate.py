@@ -274,9 +274,19 @@ smoother height alone, filtered or reach-bounded, was not enough).
 Known shortfalls (design, not numerics): |q̈| peaks at 441 rad/s² (knee, just before heel strike:
 the swing knee, extending, must join the stance knee's flexion at +2.4 rad/s within 0.04–0.09 s),
 338 (ankle, also just before heel strike), 175 (hip flexion, early swing), 151 (mtp), 110
-(subtalar), the rest < 35; pelvis translations < 5 m/s². In early swing the stance knee at toe off
-(~34°) is still extending relative to the normative one (which flexes), and the swing offset
-removes that within 0.22 s. The stance knee is held ≥ 25° (``min_knee_flexion``), the toe point is
+(subtalar), the rest < 35; pelvis translations < 5 m/s². Pre-swing runs backwards: from the
+other foot's heel strike to toe off (t = 0.08–0.13 s for the left leg) the trailing knee extends
+from 41° to 27° at up to 5 rad/s and the hip extends from −4° to −16° at up to 3.8 rad/s, while
+the normative knee flexes at 5 rad/s and the hip at 2 rad/s: the COM rises in double support and
+the designed heel rise (37° at toe off, rising at 1.4 rad/s) lifts the ankle ~3 cm in pre-swing,
+where a normal push-off (foot pitch ~20° → ~55°) lifts it ~7 cm, so the leg must lengthen instead
+of fold. The swing offset then reverses both within ~0.07 s after toe off: hip q̈ 169 rad/s² and
+the 104–111 N m hip flexion reserve at t = 0.19–0.2 s, and it is this join that recruits the swing
+leg's anterior gluteus medius as a hip flexor (the contralateral support of the heel-point
+experiment). A normal heel rise needs the toe loaded from metatarsal-off (the MTP at ~50° held by
+the ground, not by a reserve), which the contact design does not have (see "Loading the toe"
+above); faster heel rises with the toe unloaded (``heel_rise_span`` 0.28 / 0.24, 40°; 0.28, 44°)
+leave the hip reserve at 118 / 103 / 109 N m and meet 8 / 6 / 8 of 10. The stance knee is held ≥ 25° (``min_knee_flexion``), the toe point is
 never loaded (no metatarsal-off phase; the MTP ligament's ~40 N m at 42° extension is taken by the
 mtp reserve).
 """
