@@ -307,6 +307,21 @@ def test_strength_weights_do_not_depend_on_how_a_muscle_is_divided(model):
         muscle_weights(model, "pcsa")
 
 
+def test_forefoot_share_options(model):
+    """The metatarsal points' share of a foot's load goes 0 → 1 from foot flat to heel off for
+    every ``met_share``; "prompt" and "cop" load the forefoot sooner than the quintic step."""
+    from dataclasses import replace
+    p = WalkParameters()
+    sh = {}
+    for kind in ("smooth", "prompt", "cop"):
+        d = WalkDesign(model, replace(p, met_share=kind))
+        T = d.T
+        vals = [d.foot_load(ph * T, "r")[1] for ph in (p.foot_flat, p.foot_flat + 0.02, p.heel_off)]
+        assert vals[0] == pytest.approx(0.0, abs=1e-12) and vals[2] == pytest.approx(1.0)
+        sh[kind] = vals[1]
+    assert sh["smooth"] < sh["cop"] < sh["prompt"]
+
+
 def test_unknown_construction_is_refused(model):
     with pytest.raises(ValueError, match="construction"):
         WalkDesign(model, WalkParameters(construction="magic")).build()
