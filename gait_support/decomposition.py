@@ -412,7 +412,7 @@ class MusclePaths:
         self._one = (nrow - 1) * 4 * nj + 3  # and of a 1 (the w = 1 row's own w)
         self._dir = slice(self.npts, self.npts + len(mv))  # the moving points' direction rows
         # each contact point's world x, y, z as lines (e_k, p × e_k) through it: their products
-        # with J's columns are the point's linear Jacobian rows (see _line_take)
+        # with J's columns are the point's linear Jacobian rows (see _axis_line_take)
         self.nc = nc
         fc = self.rows.flat[self.npts + len(mv):self.npts + len(mv) + nc]
         self._contact_take = np.array([self._axis_line_take(fc[i], k)
@@ -995,7 +995,7 @@ class Decomposer:
         if self._full_rank.get(nr, True):  # (this size was of full rank last time)
             # plain Cholesky A = UᵀU, kept only with every pivot far above the rank threshold
             U, info = _dpotrf(A, lower=0, clean=1)
-            full = info == 0 and U.diagonal().min() ** 2 > 1e3 * tol
+            full = bool(info == 0 and U.diagonal().min() ** 2 > 1e3 * tol)
             self._full_rank[nr] = full
             if full:
                 Ui, info = _dtrtri(U, lower=0)

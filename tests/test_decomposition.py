@@ -268,3 +268,44 @@ def test_force_plate_state_closes_with_the_rolling_contact(model):
         assert res.enforced_points == ("rolling_r", "rolling_l")
         assert res.closure_error_bw < 1e-9
         assert np.allclose(res.force_right.sum(axis=0), loads[0][2], atol=1e-8)
+
+
+def test_views_of_pinocchio_data_give_the_per_joint_answer(model, monkeypatch):
+    """The engine reads data.oMi, data.v and data.a through strided views when Pinocchio's memory
+    layout is the expected one (checked at binding); any other layout falls back to one Python
+    call per joint. Both give the same frame."""
+    from gait_support import decomposition as D
+    rng = np.random.default_rng(11)
+    states = [random_state(model, rng, feet) for feet in (("r",), ("r", "l"))]
+    fast = Decomposer(model)
+    got = [fast.decompose(s) for s in states]
+    assert fast._kin._views is not None  # this Pinocchio: the views are in use
+
+    def no_views(self, data):
+        self._bound, self._views = data, None
+    monkeypatch.setattr(D._JointKinematics, "_bind", no_views)
+    slow = Decomposer(model)
+    for s, a in zip(states, got):
+        b = slow.decompose(s)
+        assert slow._kin._views is None
+        for f in ("fz_right", "fz_left", "force_right", "force_left", "point_forces", "com_az"):
+            np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=0,
+                                       atol=1e-9 * model.body_weight)
+
+
+@pytest.mark.parametrize("rank", [3, 5, 8])
+def test_delassus_inverse_plain_and_pivoted_agree_with_the_pseudoinverse(model, rank):
+    """A⁺ of an (8 × 8) positive semidefinite A of the given rank: the plain Cholesky branch (full
+    rank only), the pivoted one, and numpy's SVD pseudo-inverse agree."""
+    rng = np.random.default_rng(rank)
+    B = rng.normal(size=(8, rank)) * np.array([30.0, 1.0, 0.2, 5.0, 10.0, 0.3, 7.0, 0.5])[:, None]
+    A = B @ B.T
+    want = np.linalg.pinv(A, rcond=1e-9, hermitian=True)
+    dec = Decomposer(model)
+    first = dec._pinv(A)  # plain Cholesky tried first (and kept only at full rank)
+    assert dec._full_rank[8] is (rank == 8)
+    dec._full_rank[8] = False
+    pivoted = dec._pinv(A)
+    scale = np.abs(want).max()
+    np.testing.assert_allclose(first, want, rtol=0, atol=1e-8 * scale)
+    np.testing.assert_allclose(pivoted, want, rtol=0, atol=1e-8 * scale)
