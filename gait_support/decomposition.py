@@ -209,15 +209,9 @@ class _JointKinematics:
         """World classical accelerations (n, 3) of the material points of ``rows`` (with q̈ = 0:
         their drift J̇q̇). In a joint's frame
         a_p = a + α × l + ω × (v + ω × l) = (a + ω × v) + (α̃ + ωωᵀ − |ω|²1) l: per joint one
-        3 × 4 field R[K | c], then every point in one product as in :meth:`place`."""
+        3 × 4 field R[K | c], then every point in one product."""
         Q = self._fields(rows.joints_unique)
         return (rows.local_h @ Q.reshape(-1, 4).T).take(rows.flat_unique)
-
-    def place(self, rows: "_Rows", local_h: np.ndarray | None = None) -> np.ndarray:
-        """World coordinates of many points (w = 1) and directions (w = 0) of ``rows`` in one
-        product: each row's homogeneous local coordinates times every joint's [R | t], then each
-        row's own joint picked out."""
-        return ((rows.local_h if local_h is None else local_h) @ self.H44T).take(rows.flat)
 
     def classical_acc(self, joints, local):
         """World linear and angular classical accelerations of material points (joints (n,), local
@@ -274,7 +268,7 @@ _TRANSFER_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
 class _Rows:
     """Local homogeneous coordinates (n, 4) of points (w = 1) or directions (w = 0) in the frames
     of their joints, with the flat indices that pick each row's world x, y, z from a
-    (n, 4·njoints) product with every joint's placement (see :meth:`_JointKinematics.place`)."""
+    (n, 4·njoints) product with every joint's placement (:attr:`_JointKinematics.H44T`)."""
 
     def __init__(self, joints, local, w, njoints: int):
         joints = np.asarray(joints, dtype=int)
@@ -492,7 +486,7 @@ class MusclePaths:
     def geometry(self, data, rot, trans, J, q: np.ndarray, H44T: np.ndarray | None = None):
         """Lengths (m,), ∂l/∂q_full (m × nv_full) of the points' motion with the skeleton, and
         ∂l/∂q (m × n, model coordinates) of the moving points' own motion along their coordinate.
-        H44T: the joints' placements as :meth:`_JointKinematics.place` takes them (else from rot,
+        H44T: every joint's [R t; 0 1] as :attr:`_JointKinematics.H44T` holds them (else from rot,
         trans). With contact points, also sets ``contact_J`` (3·nc × nv_full): their world x, y,
         z rows of the Jacobian, from the same product."""
         if len(self.cond_idx):
