@@ -351,8 +351,11 @@ class MusclePaths:
     column (v, ω) of the world Jacobian moves b by v + ω × b, a by v + ω × a, so
     ∂|b − a|/∂q_c = (u·v + (a × u)·ω)·([c moves B] − [c moves A]), since (b − a) × u = 0: one
     reciprocal product of the segment's line (u, a × u) with the column's twist per coordinate.
-    a × u = (a × b)/|b − a|. Every point is placed by one product with all joints' [R | t]
-    (:class:`_Rows`), and each segment's ends are picked from it in one take.
+    a × u = (a × b)/|b − a|. Every point is placed by one product with all joints' [R t; 0 1]
+    (:class:`_Rows`) and every line is made from one take of it: the segments', and with
+    ``contacts`` each contact point's axis lines (e_k, p × e_k), whose products with J are the
+    point's Jacobian rows. A moving point's own motion enters as one more twist (∂p/∂q_c, 0)
+    beside J's columns.
     """
 
     def __init__(self, model: Model, contacts: "_PointSet | None" = None):
