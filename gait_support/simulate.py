@@ -116,7 +116,9 @@ DF give most support before foot flat (0.39 BW mean); GMAX+VAS+GMEDP make the fi
 GMEDP, GMAX the top three, 117 %); SOL+GAS 55 % of the second peak (VAS 31 %, ligaments −4 %);
 SOL/GAS 2.51 (SOL 0.37 BW, GAS 0.15 BW mean over HO→TO); gravity ≤ 0.19 BW < 0.5 BW; velocity
 forces small and negative (mean −0.013 BW, largest 0.125 BW); contralateral muscles ≤ 9 %;
-muscles + ligaments 73–100 % (10th–90th percentile). Not met, and why:
+muscles + ligaments 73–100 % (10th–90th percentile; met only just: the 90th percentile is 99.8 %
+against the check's 100 % limit, the median 97 %, above the seed's 95 %, because gravity's share
+is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not met, and why:
 
 * *Mid-stance (CTO→HO) by gluteus medius with gravity*: GMED 0.19 BW, gravity 0.15 BW, VAS
   0.54 BW. The stance knee is 28–37° there (normal ~5–20°), so the vasti hold the knee. The cause

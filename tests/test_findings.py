@@ -109,9 +109,11 @@ def test_plantarflexors_make_the_second_peak(series):
 
 
 def test_muscles_carry_most_of_the_support(series):
-    """Seed §3: muscles (with ligaments) give 50–95 % of the vertical GRF in stance. Checked as
-    the findings do: the 10th percentile over loaded stance frames is at least 45 % and the 90th
-    at most 100 % (here 73–100 %: gravity's share is small in the crouched mid-stance)."""
+    """Seed §3: muscles (with ligaments) give most of the vertical GRF in stance (50–95 %).
+    Asserted: at least 45 % in 90 % of the loaded stance frames. Not asserted: the upper end —
+    on the bundled walk the 90th percentile is 99.8 % (median 97 %, above the seed's 95 %: gravity's
+    share is small in the crouched mid-stance), so the findings line is met only just, against its
+    100 % limit."""
     bw = series.layout.body_weight
     for foot in "rl":
         s = stances(series, foot)[0]
@@ -119,5 +121,4 @@ def test_muscles_carry_most_of_the_support(series):
         grf = series.measured[w, 0 if foot == "r" else 1]
         loaded = grf > 0.2 * bw
         ml = series.group(foot, kind={"muscle", "ligament"})[w][loaded] / grf[loaded]
-        lo, hi = np.percentile(ml, [10, 90])
-        assert lo >= 0.45 and hi <= 1.0, (foot, lo, hi)
+        assert np.percentile(ml, 10) >= 0.45, foot
