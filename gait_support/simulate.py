@@ -113,7 +113,10 @@ refitted first.
 **The seed's findings on the bundled walk** (``gait-support decompose bags/normal_walk.mcap -o
 x.mcap && gait-support check-findings x.mcap``; right foot, the left is the same): 8 of 10 met —
 DF give most support before foot flat (0.39 BW mean); GMAX+VAS+GMEDP make the first peak (VAS,
-GMEDP, GMAX the top three, 117 %); SOL+GAS 55 % of the second peak (VAS 31 %, ligaments −4 %);
+GMEDP, GMAX the top three, 117 %; met only formally: VAS 1.11, GMEDP 0.22, GMAX 0.055 BW, GMAX
+third by 0.012 BW over the hamstrings, and iliopsoas −0.23 BW: the crouched knee puts nearly the
+whole peak on the vasti; with ``swing_tau_v`` 0.25 or 0.3, which lowers the hip flexion reserve to
+79 / 58 N m, the hamstrings take third place and the count is 7); SOL+GAS 55 % of the second peak (VAS 31 %, ligaments −4 %);
 SOL/GAS 2.51 (SOL 0.37 BW, GAS 0.15 BW mean over HO→TO); gravity ≤ 0.19 BW < 0.5 BW; velocity
 forces small and negative (mean −0.013 BW, largest 0.125 BW); contralateral muscles ≤ 9 %;
 muscles + ligaments 73–100 % (10th–90th percentile; met only just: the 90th percentile is 99.8 %
