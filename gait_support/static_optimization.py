@@ -11,6 +11,14 @@ its coordinate's equation, so the problem becomes a bounded linear least-squares
 (scipy.optimize.lsq_linear); a coordinate without an actuator gets a stiff penalty instead, so its
 equation holds to ~1e-6 of its scale. Activation is bounded by 1 at every length and speed (no
 force–length–velocity scaling: a stated simplification).
+
+The criterion stays unweighted here, unlike the simulated walk's (``simulate.muscle_weights``,
+Σ F_max,i a_i²), because on the shared trial (subject01_walk1, right single support 0.83–1.19 s,
+gait2354's muscles) the strength-weighted criterion does not track OpenSim's CMC better: forces
+correlate at r = 0.994 / 0.955 / 0.900 / 0.957 (medial gastrocnemius, vastus intermedius, anterior
+gluteus medius, iliacus) against 0.990 / 0.935 / 0.911 / 0.961 unweighted, and the RMS differences
+from CMC grow for soleus (295 against 202 N) and gastrocnemius (435 against 321 N): CMC gives
+soleus/gastrocnemius forces of 0.23, the unweighted criterion 0.52, the weighted 0.71.
 """
 from __future__ import annotations
 
