@@ -115,8 +115,12 @@ x.mcap && gait-support check-findings x.mcap``; right foot, the left is the same
 DF give most support before foot flat (0.39 BW mean); GMAX+VAS+GMEDP make the first peak (VAS,
 GMEDP, GMAX the top three, 117 %; met only formally: VAS 1.11, GMEDP 0.22, GMAX 0.055 BW, GMAX
 third by 0.012 BW over the hamstrings, and iliopsoas −0.23 BW: the crouched knee puts nearly the
-whole peak on the vasti; with ``swing_tau_v`` 0.25 or 0.3, which lowers the hip flexion reserve to
-79 / 58 N m, the hamstrings take third place and the count is 7); SOL+GAS 55 % of the second peak (VAS 31 %, ligaments −4 %);
+whole peak on the vasti, and the stance hip's iliopsoas is at its maximum (800 N, t = 0.165–0.21 s)
+while the other thigh, just off the ground, is driven into flexion at up to 175 rad/s² by the
+toe-off join (below): the stance hip holds the pelvis against that reaction instead of extending;
+with ``swing_tau_v`` 0.25 or 0.3, which lowers the hip flexion reserve to 79 / 58 N m, the
+hamstrings take third place and the count is 7; a 5° or 8° forward trunk lean (``trunk_lean``,
+normal walkers lean a few degrees): GMAX 0.076 BW, the same 8); SOL+GAS 55 % of the second peak (VAS 31 %, ligaments −4 %);
 SOL/GAS 2.51 (SOL 0.37 BW, GAS 0.15 BW mean over HO→TO); gravity ≤ 0.19 BW < 0.5 BW; velocity
 forces small and negative (mean −0.013 BW, largest 0.125 BW); contralateral muscles ≤ 9 %;
 muscles + ligaments 73–100 % (10th–90th percentile; met only just: the 90th percentile is 99.8 %
@@ -489,6 +493,7 @@ class WalkParameters:
     height_weights: tuple = (1.0, 1.0, 0.5, 1.0, 1.0, 0.5)
     knee_loading_extra: float = 0.0  # deg of extra normative knee flexion in loading response
     pelvis_tilt_offset: float = 0.0  # deg added to the pelvis tilt (anterior +; the hips' frame)
+    trunk_lean: float = 0.0  # deg of constant forward lean of the torso (lumbar flexion)
     height_harmonics: int = 0  # keep the pelvis height's first n harmonics of the cycle (0: all)
     height_drop: float = 0.0  # m, the pelvis lowered by this (reach margin for a filtered height)
     com_harmonics: int = 0  # the COM height kept to its first n harmonics by small pelvis
@@ -759,6 +764,9 @@ class WalkDesign:
             if i is not None and r in self.sign:
                 q[i] = self.sign[r] * (gain * self.pelvis_curves[src](ph, nu) * w
                                        + off.get(src, 0.0))
+        i = self.idx["lumbar_extension"]
+        if nu == 0 and self.p.trunk_lean and i is not None and "lumbar_extension" in self.sign:
+            q[i] -= self.sign["lumbar_extension"] * np.deg2rad(self.p.trunk_lean)
         return q
 
     # ---- single-foot GRF design and loads ----------------------------------------------------
