@@ -146,9 +146,14 @@ def layout_id(layout) -> int:
     return lid
 
 
+_LAST_CLOSURE: list = [None, None]  # (frame, its closure): the stats and the writer ask in turn
+
+
 def closure(r: FrameResult) -> tuple:
     """(Σ right, Σ left, Σ total, measured right, left, total, closure error) of a frame, as
     Python floats: FrameResult.total, .measured and .closure_error without the small arrays."""
+    if _LAST_CLOSURE[0] is r:
+        return _LAST_CLOSURE[1]
     tr, tl, tt = float(r.fz_right.sum()), float(r.fz_left.sum()), float(r.fz_total.sum())
     mr = float(r.measured_right[2])
     ml = float(r.measured_left[2])
@@ -158,7 +163,9 @@ def closure(r: FrameResult) -> tuple:
         err = float(np.max(np.abs(r.total - r.measured)))
     else:
         err = max(d0, d1, d2)
-    return tr, tl, tt, mr, ml, mt, err
+    out = tr, tl, tt, mr, ml, mt, err
+    _LAST_CLOSURE[:] = r, out
+    return out
 
 
 def support_fields(r: FrameResult, stamp_ns: int) -> dict:
