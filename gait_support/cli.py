@@ -267,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None, help="s (default: one gait cycle)")
     s.add_argument("--rate", type=float, default=200.0, help="Hz")
     s.add_argument("--speed", type=float, default=None,
-                   help="m/s (default: the construction's, 1.3 for grf, 1.1 for kinematics)")
+                   help="m/s (default: the construction's, 1.1 for both)")
     s.add_argument("--construction", default="grf", choices=("grf", "kinematics"),
                    help="grf: the designed vertical GRF first, the stance legs by IK (the bundled "
                    "walk); kinematics: the normative angles first, the GRF from the COM "
