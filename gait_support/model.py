@@ -107,8 +107,7 @@ class LigamentTorques:
         self.idx = np.array([coordinate_index[x.coordinate] for x in ligaments], dtype=int)
         self.par = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper,
                               x.damping] for x in ligaments], float).reshape(-1, 7)
-        self._cols = tuple(np.ascontiguousarray(c) for c in self.par.T)
-        lo, hi, kl, bl, ku, bu, c = self._cols
+        lo, hi, kl, bl, ku, bu, c = (np.ascontiguousarray(col) for col in self.par.T)
         nl = len(self.idx)
         self._idx2 = np.concatenate([self.idx, self.idx])
         self._rate = np.concatenate([-bl, bu])
