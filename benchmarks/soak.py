@@ -3,6 +3,9 @@
     scripts/ros_env.sh .venv/bin/python benchmarks/soak.py                 # 10 min, 1 kHz
     scripts/ros_env.sh .venv/bin/python benchmarks/soak.py --duration 30   # the short version
     options: --rate-hz 1000  --rrd (also write the Rerun .rrd)  --out out/soak  --json FILE
+             --fastdds-profile XML (compare transports)  --domain-id N (default: a free one)
+             experiments, not how the nodes run: --pin split|helpers (CPU affinity of the
+             threads), --nice N (autogroup nice of the replay and the logger)
 
 The states: bags/normal_walk.mcap resampled to --rate-hz (linear interpolation) if it is there,
 else the synthetic walk of tests/walk.py generated at that rate; one gait cycle, replayed in a
@@ -95,17 +98,36 @@ def node(name, params, env, log_dir, profile: Path | None = None):
     return p
 
 
-def pin_threads(procs) -> str:
-    """Experiment: the decomposition's Python thread alone on the last CPU, every other thread of
-    the graph (its DDS threads, the replay, the logger) on the others."""
+def pin_threads(procs, mode: str = "split") -> str:
+    """Experiment, CPU affinity of the graph's threads. ``split``: the decomposition's Python
+    thread alone on the last CPU, every other thread of the graph (its DDS threads, the replay,
+    the logger) on the others; ``helpers``: only those other threads on the first CPU, the
+    decomposition's Python thread free to run on any."""
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         return "one CPU: nothing pinned"
-    hot, rest = {cpus[-1]}, set(cpus[:-1])
+    if mode == "helpers":
+        hot, rest = set(cpus), {cpus[0]}
+    else:
+        hot, rest = {cpus[-1]}, set(cpus[:-1])
     for k, p in procs.items():
         for t in psutil.Process(p.pid).threads():
             os.sched_setaffinity(t.id, hot if (k == "decomposition" and t.id == p.pid) else rest)
-    return f"decomposition's Python thread on CPU {cpus[-1]}, the rest on {sorted(rest)}"
+    return (f"{mode}: the decomposition's Python thread on CPUs {sorted(hot)}, the other threads "
+            f"of the graph on {sorted(rest)}")
+
+
+def nice_helpers(procs, nice: int) -> str:
+    """Experiment: the replay's and the logger's scheduling groups (each node is a session of its
+    own, so an autogroup of its own) get this nice value: they yield to the decomposition."""
+    done = []
+    for k in ("replay", "logger"):
+        try:
+            Path(f"/proc/{procs[k].pid}/autogroup").write_text(str(int(nice)))
+            done.append(k)
+        except OSError as e:
+            return f"autogroup nice not set: {e}"
+    return f"autogroup nice {nice} for {', '.join(done)}"
 
 
 def wait_log(p, text, timeout=120.0):
@@ -324,7 +346,8 @@ def _counts_from_logs(log_dir: Path) -> dict:
 # --------------------------------------------------------------------------------------------
 def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" / "soak",
         rrd: bool = False, domain_id: int | None = None, quiet: bool = False,
-        profile: tuple = (), fastdds_profile: str | None = None, pin: bool = False) -> dict:
+        profile: tuple = (), fastdds_profile: str | None = None, pin: str | None = None,
+        nice: int = 0) -> dict:
     from gait_support.rosenv import child_environment
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -360,7 +383,9 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
     if not wait_log(procs["replay"], "states,"):
         raise SystemExit(f"soak: replay did not start:\n{procs['replay'].log.read_text()}")
     if pin:
-        say("soak: pinned: " + pin_threads(procs))
+        say("soak: pinned: " + pin_threads(procs, pin))
+    if nice:
+        say("soak: " + nice_helpers(procs, nice))
     sampler = Sampler(procs)
     t0 = time.monotonic()
     load0 = os.getloadavg()
@@ -463,13 +488,17 @@ def main(argv=None) -> int:
     a.add_argument("--profile", nargs="*", default=(),
                    choices=("logger", "decomposition", "replay"),
                    help="run these nodes under cProfile (OUT/NODE.prof; slows them down)")
-    a.add_argument("--pin", action="store_true",
-                   help="experiment: the decomposition's Python thread alone on one CPU")
+    a.add_argument("--pin", choices=("split", "helpers"), default=None,
+                   help="experiment, CPU affinity: split (the decomposition's Python thread alone "
+                   "on one CPU, the rest on the other) or helpers (only the rest on one CPU)")
+    a.add_argument("--nice", type=int, default=0,
+                   help="experiment: this autogroup nice value for the replay and the logger")
     a.add_argument("--fastdds-profile", default=None,
                    help="a Fast DDS XML profile instead of config/fastdds_localhost.xml")
     args = a.parse_args(argv)
     r = run(args.duration, args.rate_hz, Path(args.out), rrd=args.rrd, domain_id=args.domain_id,
-            profile=tuple(args.profile), fastdds_profile=args.fastdds_profile, pin=args.pin)
+            profile=tuple(args.profile), fastdds_profile=args.fastdds_profile, pin=args.pin,
+            nice=args.nice)
     print_report(r)
     Path(args.json or Path(args.out) / "soak.json").write_text(json.dumps(r, indent=2))
     return 0 if r["ok"] else 1

@@ -9,15 +9,19 @@
   below is UDP, so the participants announce no shared-memory locator and none is used for data;
   the SHM transport is declared but carries nothing), no multicast: discovery by unicast to
   initial peers on 127.0.0.1, and participants announce every 0.5 s so a late joiner is found
-  quickly. Shared-memory data was tried and dropped: after a kill -9 of a node the restarted node
-  got no data for 2-10 s (Fast DDS waits for the dead listener's port health check), against
-  0.4-1.4 s over UDP.
+  quickly.
+
+  Shared-memory data was tried and dropped: after a kill -9 of the decomposition node, its
+  restarted successor got frames out again only after a median of 2-6 s (up to 20 s) against
+  0.44-0.47 s over UDP (benchmarks/restart_delay.py). Probably the new node takes the dead one's
+  shared-memory port number and the replay keeps writing into the old port until Fast DDS's port
+  health check gives it up (not verified).
 
   Socket buffers of 4 MiB (the UDP transport's sendBufferSize / receiveBufferSize): with the
   kernel default (208 KiB, ~12 ms of the 1 kHz streams) the logger's socket overflowed whenever
-  its receive thread waited a few ms for a CPU, and reliable DDS resent the datagrams late
-  (hundreds of ms, holding back the samples behind them). The kernel caps a request at
-  net.core.rmem_max / wmem_max (4 MiB here); Fast DDS then takes the largest size it can get.
+  its receive thread waited a few ms for a CPU (160-5400 datagrams per 60-s soak at 1 kHz, none
+  with 4 MiB); reliable DDS resends them, late. The kernel caps a request at net.core.rmem_max /
+  wmem_max (4 MiB here; a 16 MiB request still starts, with 4 MiB).
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
