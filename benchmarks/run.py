@@ -72,13 +72,15 @@ def write_results_md(results: dict, argv) -> None:
                 sections[cur] = []
             elif cur is not None:
                 sections[cur].append(line)
+        for lines in sections.values():  # (the blank lines between sections are written anew)
+            while lines and not lines[-1].strip():
+                lines.pop()
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     for name, res in results.items():
         lines = ["", f"`.venv/bin/python benchmarks/run.py {name[len('bench_'):]}` — {stamp}",
                  f"({machine()})", "", "| quantity | value |", "|---|---|"]
         for k, v in res.items():
             lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
-        lines.append("")
         sections[name] = lines
     out = ["# Benchmark results", "",
            "Written by `benchmarks/run.py` (`make bench`); the machine is shared, so ratios measured",
