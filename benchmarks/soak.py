@@ -347,7 +347,7 @@ def _counts_from_logs(log_dir: Path) -> dict:
 def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" / "soak",
         rrd: bool = False, domain_id: int | None = None, quiet: bool = False,
         profile: tuple = (), fastdds_profile: str | None = None, pin: str | None = None,
-        nice: int = 0) -> dict:
+        nice: int = 0, logger_compression: str = "") -> dict:
     from gait_support.rosenv import child_environment
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -371,7 +371,8 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
     prof = {k: (out_dir / f"{k}.prof" if k in profile else None)
             for k in ("logger", "decomposition", "replay")}
     procs["logger"] = node("logger", {"output": str(mcap), "rrd": str(out_dir / "support.rrd")
-                                      if rrd else ""}, env, log_dir, prof["logger"])
+                                      if rrd else "", "compression": logger_compression},
+                           env, log_dir, prof["logger"])
     procs["decomposition"] = node("decomposition", {}, env, log_dir, prof["decomposition"])
     for k in ("logger", "decomposition"):
         if not wait_log(procs[k], "recording" if k == "logger" else "contact model"):
@@ -493,12 +494,14 @@ def main(argv=None) -> int:
                    "on one CPU, the rest on the other) or helpers (only the rest on one CPU)")
     a.add_argument("--nice", type=int, default=0,
                    help="experiment: this autogroup nice value for the replay and the logger")
+    a.add_argument("--logger-compression", default="", choices=("", "zstd", "lz4", "none"),
+                   help="the logger's chunk compression (default: the logger's own, zstd)")
     a.add_argument("--fastdds-profile", default=None,
                    help="a Fast DDS XML profile instead of config/fastdds_localhost.xml")
     args = a.parse_args(argv)
     r = run(args.duration, args.rate_hz, Path(args.out), rrd=args.rrd, domain_id=args.domain_id,
             profile=tuple(args.profile), fastdds_profile=args.fastdds_profile, pin=args.pin,
-            nice=args.nice)
+            nice=args.nice, logger_compression=args.logger_compression)
     print_report(r)
     Path(args.json or Path(args.out) / "soak.json").write_text(json.dumps(r, indent=2))
     return 0 if r["ok"] else 1

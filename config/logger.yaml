@@ -1,11 +1,12 @@
 # gait_support logger node (gait-support-logger).
 /**:
   ros__parameters:
-    output: "out/support.mcap"   # MCAP file to write (ros2 profile, zstd chunks)
+    output: "out/support.mcap"   # MCAP file to write (ros2 profile)
     topics: ["/gait_support/state", "/gait_support/layout", "/gait_support/support",
              "/gait_support/status"]
     rrd: ""                      # Rerun .rrd file to write ("" for none)
     rerun_connect: ""            # a Rerun viewer's gRPC URL, e.g. rerun+http://127.0.0.1:9876/proxy
+    compression: "zstd"          # chunks: zstd | lz4 (~1/3 of zstd's CPU per chunk, ~15 % bigger) | none
     chunk_size: 524288           # bytes; at most one chunk (and 1 s, see bag.py) lost on kill -9
     flush_interval: 1.0          # s: a chunk is closed at least this often, even when idle
     rerun_flush_timeout: 2.0     # s to wait for a Rerun viewer at shutdown

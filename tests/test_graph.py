@@ -176,3 +176,33 @@ def test_group_topics_carry_each_frames_sums_by_group(ros_session_env):
         sink.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+def test_logger_compression_parameter(child_env, tmp_path):
+    """The logger's chunks compressed as its ``compression`` parameter says (lz4 here), every
+    state recorded and readable; an unknown value is refused with one line (exit 2)."""
+    from mcap.reader import make_reader
+
+    from graph_helpers import Graph, walk_bag
+
+    walk = tmp_path / "walk.mcap"
+    n = walk_bag(walk, duration=0.5, rate=200.0)
+    g = Graph(child_env, tmp_path / "logs")
+    try:
+        out = tmp_path / "lz4.mcap"
+        g.start("logger", "logger", output=str(out), compression="lz4", rerun_state_rate=0.0,
+                stop_after=n, topics="['/gait_support/state']")
+        assert g.wait_log("logger", "recording"), g.log("logger")
+        g.start("replay", "replay", bag=str(walk), rate=0.0, wait_for_subscribers=1)
+        assert g.procs["logger"].wait(timeout=60) == 0, g.log("logger")
+        bad = g.start("bad", "logger", output=str(tmp_path / "bad.mcap"), compression="gzip")
+        assert bad.wait(timeout=60) == 2
+        assert "compression" in g.log("bad") and "Traceback" not in g.log("bad")
+    finally:
+        g.close()
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.chunk_indexes
+    assert {c.compression for c in summary.chunk_indexes} == {"lz4"}
+    with bag.BagReader(out) as r:
+        assert sum(1 for _ in r.raw_messages([STATE])) == n

@@ -3,18 +3,18 @@ contributions to Rerun (an .rrd file and/or a viewer on loopback).
 
 Subscribes (raw CDR) to each topic in ``topics`` (default: state, layout, support, status).
 
-Parameters (config/logger.yaml): output (MCAP path), topics, rrd (path, "" for none),
-rerun_connect (a viewer's gRPC URL such as rerun+http://127.0.0.1:9876/proxy, "" for none),
-chunk_size and flush_interval (s; a chunk is closed and handed to the OS once it holds
-chunk_size bytes of messages or has been open flush_interval s: a kill -9 loses at most the
-chunk in progress, i.e. the messages of the last flush_interval (+0.25) s and never more than chunk_size
-bytes; the default 512 KiB and 1 s lose ~0.1 s at 1 kHz), stop_after (exit once this many states
-and as many support messages are recorded, less the states the decomposition rejected or missed
-as its status reports them; 0: run until a signal), model ('default' or an .osim: the skeleton of the
-Rerun 3D view), rerun_state_rate (Hz of wall time at most for the 3D view: only those states are
-decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun plots; 0: every frame),
-rerun_flush_timeout (s to wait at shutdown for the Rerun sinks; a viewer that is not reachable
-then loses what it has not got, the .rrd file and the MCAP are complete).
+Parameters (config/logger.yaml): output (MCAP path), topics, rrd (path, "" for none), rerun_connect
+(a viewer's gRPC URL such as rerun+http://127.0.0.1:9876/proxy, "" for none), compression (of the
+chunks: zstd, lz4 or none), chunk_size and flush_interval (s; a chunk is closed and handed to the
+OS once it holds chunk_size bytes of messages or has been open flush_interval s: a kill -9 loses at
+most the chunk in progress, i.e. the messages of the last flush_interval (+0.25) s and never more
+than chunk_size bytes; the default 512 KiB and 1 s lose ~0.1 s at 1 kHz), stop_after (exit once
+this many states and as many support messages are recorded, less the states the decomposition
+rejected or missed as its status reports them; 0: run until a signal), model ('default' or an
+.osim: the skeleton of the Rerun 3D view), rerun_state_rate (Hz of wall time at most for the 3D
+view: only those states are decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun
+plots; 0: every frame), rerun_flush_timeout (s to wait at shutdown for the Rerun sinks; a viewer
+that is not reachable then loses what it has not got, the .rrd file and the MCAP are complete).
 
 On SIGINT/SIGTERM the MCAP gets its summary and index and the .rrd is flushed.
 
@@ -59,8 +59,14 @@ def _node_class():
             self.rerun_flush_timeout = float(p("rerun_flush_timeout", 2.0).value)
             os.makedirs(os.path.dirname(os.path.abspath(self.output)), exist_ok=True)
             flush_s = float(p("flush_interval", 1.0).value)
-            self.writer = bag.BagWriter(self.output, chunk_size=chunk,
-                                        max_chunk_duration_s=flush_s if flush_s > 0 else None)
+            # zstd (default) or lz4: lz4 costs this process far less CPU per chunk (bigger file)
+            compression = str(p("compression", "zstd").value)
+            try:
+                self.writer = bag.BagWriter(self.output, chunk_size=chunk,
+                                            max_chunk_duration_s=flush_s if flush_s > 0 else None,
+                                            compression=compression)
+            except ValueError as e:
+                raise SystemExit(f"logger: parameter compression: {e}") from None
             self._flushed_count = 0
             if flush_s > 0:  # also when no message comes: the last chunk must not stay open
                 self.create_timer(min(flush_s, 0.25), self._flush_idle)
