@@ -4,7 +4,8 @@ ROS 2 here comes from PyPI wheels (kilted) with Fast DDS. Three things must hold
 
 * ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``;
 * discovery and data stay on this machine: the Fast DDS profile ``config/fastdds_localhost.xml``
-  (shared memory + UDPv4 on 127.0.0.1, unicast discovery to initial peers on 127.0.0.1) given by
+  (data and discovery by UDPv4 on 127.0.0.1, 4 MiB socket buffers, unicast discovery to initial
+  peers on 127.0.0.1; a shared-memory transport is declared but carries nothing) given by
   ``FASTDDS_DEFAULT_PROFILES_FILE``, with ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` so that
   rmw_fastrtps does not override the profile's locators;
 * a ``ROS_DOMAIN_ID`` (tests: one per session, the machine is shared) and a ``ROS_LOG_DIR``.

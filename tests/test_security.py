@@ -1,7 +1,7 @@
 """Nothing listens beyond loopback, and inputs are data, never code.
 
 * The graph (replay, decomposition, logger writing an .rrd) runs; every socket of every node is
-  bound to 127.0.0.1 / ::1 (Fast DDS: the profile in config/ — SHM plus UDPv4 on 127.0.0.1; no TCP
+  bound to 127.0.0.1 / ::1 (Fast DDS: the profile in config/ — UDPv4 on 127.0.0.1; no TCP
   server at all, no Rerun server: the logger writes a file or connects out to a viewer).
 * The same holds for a node started without the project's DDS variables in its environment
   (run_node fills them in).
