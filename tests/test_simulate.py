@@ -96,6 +96,18 @@ def test_velocities_and_accelerations_are_the_derivatives(model, walk):
     assert np.max(np.abs(fd2 - qdd[1:-1])) < 1e-3 * (1 + np.abs(qdd).max())
 
 
+def eom_residual(solver, st) -> float:
+    """Largest |Eq. 1 residual| (N or N m) of a simulated state: the dynamics minus the muscle,
+    contact and actuator generalized forces, from the force solver's own Jacobians."""
+    b, R = solver.dynamics(st.q, st.qd, st.qdd)
+    r = b - R @ st.muscle_forces
+    for name, f in zip(st.contact_names, st.contact_forces):
+        if np.any(f):
+            r -= solver.contact_jacobian(name).T @ f
+    np.add.at(r, solver.act_coord, -st.actuator_forces)
+    return float(np.max(np.abs(r)))
+
+
 def test_accelerations_bounded(model, walk):
     """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s²; leg joints
     below 600 rad/s² (the swing join just before heel strike still reaches ~540 rad/s² at the
@@ -243,13 +255,7 @@ def test_static_optimization_options_keep_the_equations(model):
         differs = False
         for st, b0 in zip(states[::2], base[::2]):
             assert np.all(st.muscle_forces >= 0) and np.all(st.muscle_forces <= fmax * (1 + 1e-12))
-            b, R = solver.dynamics(st.q, st.qd, st.qdd)
-            r = b - R @ st.muscle_forces
-            for name, f in zip(st.contact_names, st.contact_forces):
-                if np.any(f):
-                    r -= solver.contact_jacobian(name).T @ f
-            np.add.at(r, solver.act_coord, -st.actuator_forces)
-            assert np.max(np.abs(r)) < 1e-6 * model.body_weight
+            assert eom_residual(solver, st) < 1e-6 * model.body_weight
             differs |= not np.allclose(st.muscle_forces, b0.muscle_forces)
         assert differs, kw
 
@@ -270,13 +276,7 @@ def test_kinematics_construction_keeps_the_physics(model):
     mu = model.spring.mu
     for st in states[::3]:
         assert np.all(st.muscle_forces >= 0) and np.all(st.muscle_forces <= fmax * (1 + 1e-12))
-        b, R = solver.dynamics(st.q, st.qd, st.qdd)
-        r = b - R @ st.muscle_forces
-        for name, f in zip(st.contact_names, st.contact_forces):
-            if np.any(f):
-                r -= solver.contact_jacobian(name).T @ f
-        np.add.at(r, solver.act_coord, -st.actuator_forces)
-        assert np.max(np.abs(r)) < 1e-6 * model.body_weight
+        assert eom_residual(solver, st) < 1e-6 * model.body_weight
         f = st.contact_forces
         assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-9)
     pos = np.array([s.contact_positions for s in states])
