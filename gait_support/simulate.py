@@ -1032,6 +1032,16 @@ class WalkDesign:
                             if self.idx[("mtp", s)] is not None and self.foot[s]["names"].get("toe")
                             else 0.0)
 
+    def _standing(self):
+        """Standing with the legs straight and the heels' soles at z = 0: the COM, and its offset
+        from the pelvis origin."""
+        q0 = np.zeros(self.n)
+        self.kin.fk(q0)
+        z_stand = -min(self.kin.point(c.name)[2] for c in self.model.contacts if c.role == "heel")
+        q0[self.trans_idx[2]] = self.trans_sign[2] * z_stand
+        com_stand = self.kin.com(q0)
+        return com_stand, com_stand - np.array([0.0, 0.0, z_stand])
+
     # ---- pelvis translation (periodic splines of tx − v·t, ty, tz) ----------------------------
     def _balanced_pelvis(self, ts, Fz, cop, cz, D2, offset):
         """The pelvis path whose COM (at height cz) obeys m cz c̈ = (c − p) F_z horizontally
@@ -1347,13 +1357,7 @@ class WalkDesign:
         self._mtp0()
         self._mtp_guess = {}
         self.ik_fail = []
-        q0 = np.zeros(self.n)
-        self.kin.fk(q0)
-        zsole = min(self.kin.point(c.name)[2] for c in m.contacts if c.role == "heel")
-        z_stand = -zsole
-        q0[self.trans_idx[2]] = self.trans_sign[2] * z_stand
-        com_stand = self.kin.com(q0)
-        offset = com_stand - np.array([0.0, 0.0, z_stand])
+        com_stand, offset = self._standing()
         wf = 2 * np.pi * np.fft.fftfreq(N, T / N)
         D2 = np.real(np.fft.ifft(-(wf ** 2)[:, None] * np.fft.fft(np.eye(N), axis=0), axis=0))
         # first guess: the designed GRF's COP, the standing height less 3 cm
@@ -1434,15 +1438,8 @@ class WalkDesign:
         ts = np.arange(N) * T / N
         self.ts = ts
         self._mtp0()
-        # standing: pelvis height with the soles at z = 0 and the legs straight
-        q0 = np.zeros(self.n)
-        self.kin.fk(q0)
-        zsole = min(self.kin.point(c.name)[2] for c in m.contacts if c.role == "heel")
-        z_stand = -zsole
-        q0[self.trans_idx[2]] = self.trans_sign[2] * z_stand
-        com_stand = self.kin.com(q0)
+        com_stand, offset = self._standing()
         self.h0 = com_stand[2] - 0.05
-        offset = com_stand - np.array([0.0, 0.0, z_stand])
         # designed vertical GRF and COP on the grid
         Fz = np.zeros(N)
         cop = np.zeros((N, 2))
