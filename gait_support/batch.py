@@ -146,14 +146,15 @@ def layout_id(layout) -> int:
     return lid
 
 
-_LAST_CLOSURE: list = [None, None]  # (frame, its closure): the stats and the writer ask in turn
+_LAST_CLOSURE: list = [None]  # (frame, its closure), one tuple: the stats and the writer ask in turn
 
 
 def closure(r: FrameResult) -> tuple:
     """(Σ right, Σ left, Σ total, measured right, left, total, closure error) of a frame, as
     Python floats: FrameResult.total, .measured and .closure_error without the small arrays."""
-    if _LAST_CLOSURE[0] is r:
-        return _LAST_CLOSURE[1]
+    hit = _LAST_CLOSURE[0]  # (read once: threads may share the cache)
+    if hit is not None and hit[0] is r:
+        return hit[1]
     tr, tl, tt = float(r.fz_right.sum()), float(r.fz_left.sum()), float(r.fz_total.sum())
     mr = float(r.measured_right[2])
     ml = float(r.measured_left[2])
@@ -164,7 +165,7 @@ def closure(r: FrameResult) -> tuple:
     else:
         err = max(d0, d1, d2)
     out = tr, tl, tt, mr, ml, mt, err
-    _LAST_CLOSURE[:] = r, out
+    _LAST_CLOSURE[0] = (r, out)
     return out
 
 

@@ -153,13 +153,12 @@ class _JointKinematics:
 
     def __init__(self, njoints: int):
         self.njoints = njoints
-        self.rot = np.zeros((njoints, 3, 3))
-        self.trans = np.zeros((njoints, 3))
         self.data = None
         self._bound = None  # the data whose memory the views below read
-        self._H = np.zeros((njoints, 4, 4))
+        self._H = np.zeros((njoints, 4, 4))  # every joint's [R t; 0 1], refilled by update()
         self._H[:, 3, 3] = 1.0
-        self.H44T = self._H.reshape(-1, 4).T  # (4, 4·njoints): every joint's [R t; 0 1]
+        self.rot, self.trans = self._H[:, :3, :3], self._H[:, :3, 3]
+        self.H44T = self._H.reshape(-1, 4).T  # (4, 4·njoints)
         self._views = None
 
     def _bind(self, data):
@@ -197,8 +196,6 @@ class _JointKinematics:
             self._H[:, :3, 3] = t
         else:
             self._H[:] = [M.homogeneous for M in data.oMi.tolist()]
-        self.rot = self._H[:, :3, :3]
-        self.trans = self._H[:, :3, 3]
         self.data = data
         return self
 
@@ -646,6 +643,11 @@ class _Constraints:
     roles: dict
 
 
+def _minus_fz(sum_r: np.ndarray, sum_l: np.ndarray) -> np.ndarray:
+    """(nr,): row forces → minus the total vertical force (the feet's z columns)."""
+    return -(sum_r[:, 2] + sum_l[:, 2])
+
+
 class _ConstraintBuilder:
     """Rows: 0–2 force along world x, y, z at the constraint point; 3–5 moment about world x, y, z.
     Constraints come in batches of material points (one row block each), vectorized."""
@@ -723,7 +725,7 @@ class _ConstraintBuilder:
         pr = np.zeros((nr, 3 * nc))
         pr[np.nonzero(lin)[0], 3 * ci[lin] + axis[lin]] = 1.0
         return _Constraints(J, drift, sum_r, sum_l, np.hstack([sum_r, sum_l]),
-                            -(sum_r[:, 2] + sum_l[:, 2]), pr, tuple(self.names), self.meas["r"],
+                            _minus_fz(sum_r, sum_l), pr, tuple(self.names), self.meas["r"],
                             self.meas["l"], self.un_tau, self.un["r"], self.un["l"], self.roles)
 
 
@@ -1163,7 +1165,7 @@ class Decomposer:
         sup = self._support[jl]
         sup4 = np.concatenate([np.repeat(sup, 3, axis=0), sup])
         return (li, jl, sup4, tp, tp_at, sum_r, sum_l, np.hstack([sum_r, sum_l]),
-                -(sum_r[:, 2] + sum_l[:, 2]), point_rows,
+                _minus_fz(sum_r, sum_l), point_rows,
                 tuple(f"rolling_{f}" for f in lf), roles, un, ri)
 
     def _point_constraints(self, f_all, loaded, J, kin) -> _Constraints:
@@ -1217,7 +1219,7 @@ class Decomposer:
         take = (3 * li[:, None] + np.arange(3)).reshape(-1)  # the rows of paths.contact_J
         if np.array_equal(take, np.arange(3 * len(self.contact_names_))):
             take = None  # all of them, in order
-        return (li, rows, take, sum_r, sum_l, np.hstack([sum_r, sum_l]), -(sum_r[:, 2] + sum_l[:, 2]),
+        return (li, rows, take, sum_r, sum_l, np.hstack([sum_r, sum_l]), _minus_fz(sum_r, sum_l),
                 tuple(self.contact_names_[i] for i in li), roles, un)
 
     def _foot_body(self, foot: str) -> str:
