@@ -174,6 +174,34 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   of the quintic step: the forefoot carries ~20 % of the foot's load 0.05 of the cycle after foot
   flat, as the centre of pressure does): FF at t = 0.12 s, but hamstrings replace gluteus maximus
   among the first peak's top three (7 of 10).
+* *Re-checked (issue 9, both causes), heel points 2 cm further back combined with a straighter
+  stance knee* (the heel points at 4.5 cm behind the ankle centre are where the heel's own
+  geometry puts its posterior-inferior contact: the model's foot COM, 6.1 cm ahead of the ankle,
+  at de Leva's 44 % of the 262 mm heel–toe length places the back of the heel ~5.5 cm behind the
+  ankle; in gait2354 the calcn origin lies 4.9 cm (generic) – 5.4 cm (subject01) behind the
+  ankle centre, the subject's heel marker 2 cm further back). Cause (2) holds: gravity at heel strike 0.19 →
+  0.10–0.11 BW and 0.05–0.06 BW over the heel rocker (base: 0.10–0.12). But the check's window
+  before foot flat is closed, HS ≤ t ≤ FF, and at the FF frame itself the forefoot points are
+  loaded (that is how FF is detected), the foot is flat and gravity is 0.15 BW on the bundled
+  walk, 0.16–0.21 BW with the heels moved back (14–18 % of the 1.17 BW GRF; the seed gives 20–50 %
+  of the GRF with the foot flat, i.e. ≥ 0.23 BW at that GRF). So no walk that also agrees with
+  the seed's flat-foot figure gets under 0.1 BW in that frame: the miss is the FF frame, where the
+  foot is already flat. On every frame strictly before FF the heel-back walks give ≤ 0.11 BW.
+  Cause (1) holds too: with the heels back and ``min_knee_flexion`` 25 / 15 / 12 / 10 / 9 / 5°
+  (heel-strike knee 26 / 20 / 18 / 17 / 17 / 15°, CTO→HO 27–34 / 18–30 / 15–29 / 14–28 / 13–28 /
+  11–27°), mid-stance VAS 0.48 / 0.37 / 0.34 / 0.32 / 0.31 / 0.27 BW against GMED 0.20 / 0.28 /
+  0.31 / 0.32 / 0.33 / 0.35 (met from 10° down), while the contralateral share rises 7 / 12 / 14 /
+  15 / 16 / 18 % (GMEDA_l as a hip flexor at t ≈ 0.29 s; hip flexion reserve 111 / 130 / 135 /
+  137 / 138 / 140 N m): 7 / 8 / 8 / 9 / 8 / 8 of 10 met (at 25° the first peak has DF third).
+  10° meets 9 (all but the FF frame) only as a tie: GMED 0.32 = VAS 0.32 BW, contralateral 15 %,
+  muscles + ligaments 49 % at the 10th percentile (check: 45 %); ``swing_tau_v`` 0.25,
+  ``swing_tau_a`` 0.15 or a 44° heel rise over 0.28 at 5° trade the same margins (7 of 10). Not
+  kept: a tie picked by a scan is not a result. What couples the two: a higher pelvis makes the
+  trailing leg reach further in pre-swing; at 5° the left leg ends stance (t = 0.13 s) with the
+  hip at −15° extending at 4 rad/s and the knee at 24° (the
+  bundled walk: −11°, 3.3 rad/s, 34°; normative −6° flexing, 35°), and the swing offset must
+  reverse it (hip q̈ 216 rad/s², 140 N m reserve). Fixing pre-swing (a push-off that folds the leg,
+  which needs the toe loaded after metatarsal-off, see "Loading the toe") comes before the knee.
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
