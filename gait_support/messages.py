@@ -518,6 +518,7 @@ CDR_LE = b"\x00\x01"  # encapsulation kind: plain CDR, little endian
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 _F64S = struct.Struct("<d")
+_TOTALS = struct.Struct("<8d")
 
 
 class _CdrWalk:
@@ -620,20 +621,24 @@ class _StateTemplate:
         self.foot_bodies = tuple(bodies) if any(bodies) else ()
         self.nc, self.nf = nc, nf
         # skeleton: encapsulation header + every length and string byte
-        # (padding is not: rclpy leaves whatever was in memory there). Compared 8 bytes at a
-        # time: (data ^ template) & mask == 0
-        n8 = -(-len(data) // 8)
-        mask = np.zeros(8 * n8, np.uint8)
+        # (padding is not: rclpy leaves whatever was in memory there). Compared a word at a
+        # time straight from the message's bytes, (data ^ template) & mask == 0: in words of 8
+        # bytes, or of 4 when the length is not a multiple of 8 (a GaitState ends with a length
+        # or a float64, 4-aligned: with foot loads at 8k + 4 bytes)
+        ln = len(data)
+        if ln % 4:
+            raise ValueError("CDR: length not a multiple of 4")
+        ws = 8 if ln % 8 == 0 else 4
+        wt = np.uint64 if ws == 8 else np.uint32
+        mask = np.zeros(ln, np.uint8)
         mask[0:4] = 0xFF
         for a, n in w.skel:
             mask[4 + a:4 + a + n] = 0xFF
-        tmpl = np.zeros(8 * n8, np.uint8)
-        tmpl[:len(data)] = np.frombuffer(data, np.uint8)
-        self._mask = mask.view(np.uint64)
-        self._tmpl = tmpl.view(np.uint64) & self._mask
-        self._n_full = len(data) // 8  # whole 8-byte words of a message
-        self._tail = (self._n_full * 8, len(data))
-        self._scratch = np.empty(n8, np.uint64)
+        self._wtype = wt
+        self._n_words = ln // ws
+        self._mask = mask.view(wt)
+        self._tmpl = np.frombuffer(data, wt) & self._mask
+        self._scratch = np.empty(self._n_words, wt)
         # the float64 view starts at byte 4: every float64 is 8-aligned from there
         self.n_f64 = (len(data) - 4) // 8
         # gather order: time, body_weight, q, qd, qdd, muscle, actuator, then the contact
@@ -653,53 +658,66 @@ class _StateTemplate:
             s[name] = (k, k + n)
             k += n
         self.slices = s
+        # a state is assembled from what every state of the layout shares (names, model) and
+        # the gathered vector's slices; straight into the instance's __dict__ when those are
+        # exactly GaitState's fields (its __post_init__ would only re-wrap arrays that are float64
+        # already: ~10 numpy calls a state), else by the constructor
+        self._shared = {"coordinate_names": self.coordinate_names,
+                        "muscle_names": self.muscle_names, "actuator_names": self.actuator_names,
+                        "contact_names": self.contact_names, "contact_feet": self.contact_feet,
+                        "foot_names": self.foot_names, "foot_bodies": self.foot_bodies,
+                        "model": self.model}
+        self._parts = tuple((name, slice(a, b), name in _ROWS3) for name, (a, b) in s.items())
+        self._direct = _direct_fields() == (set(self._shared) | set(s)
+                                            | {"time", "body_weight", "stamp_ns"})
         self.fast = False  # set once a decoded state has matched the full decoder and validated
 
     def matches(self, data) -> bool:
         if len(data) != self.length:
             return False
         x = self._scratch
-        nf = self._n_full
-        x[:nf] = np.frombuffer(data, np.uint64, count=nf)
-        if nf < len(x):  # the last, partial word
-            last = bytearray(8)
-            last[:self._tail[1] - self._tail[0]] = data[self._tail[0]:self._tail[1]]
-            x[nf] = np.frombuffer(bytes(last), np.uint64)[0]
-        x ^= self._tmpl
+        np.bitwise_xor(np.frombuffer(data, self._wtype, count=self._n_words), self._tmpl, out=x)
         x &= self._mask
         return not x.any()
 
     def decode(self, data) -> GaitState | None:
         """The state, or None when its numbers would not pass GaitState.validate (the full
         decoder then says why)."""
-        v = np.frombuffer(data, "<f8", count=self.n_f64, offset=4)[self.gather]
-        bw = float(v[1])
-        fin = np.isfinite(v)
-        if not fin.all() and not (math.isnan(bw) and int(fin.sum()) == len(v) - 1):
-            return None  # NaN or inf (body_weight alone may be NaN: unknown)
+        v = np.frombuffer(data, "<f8", count=self.n_f64, offset=4).take(self.gather)
+        t, bw = v[:2].tolist()
+        if not math.isfinite(v @ v):  # (finite unless a value is NaN or inf, or it overflows)
+            fin = np.isfinite(v)
+            if not fin.all() and not (math.isnan(bw) and int(fin.sum()) == len(v) - 1):
+                return None  # NaN or inf (body_weight alone may be NaN: unknown)
         if bw < 0:
             return None
         sec, nsec = _STAMP.unpack_from(data, 4)
-        s = self.slices
+        d = self._shared.copy()
+        d["time"] = t
+        d["body_weight"] = bw
+        d["stamp_ns"] = sec * 1_000_000_000 + nsec
+        for name, sl, rows in self._parts:
+            d[name] = v[sl].reshape(-1, 3) if rows else v[sl]
+        if self._direct:
+            st = _new_state(GaitState)
+            st.__dict__ = d
+            return st
+        return GaitState(**d)
 
-        def part(name, shape3=False):
-            a, b = s[name]
-            x = v[a:b]
-            return x.reshape(-1, 3) if shape3 else x
 
-        return GaitState(
-            time=float(v[0]), coordinate_names=self.coordinate_names,
-            q=part("q"), qd=part("qd"), qdd=part("qdd"),
-            muscle_names=self.muscle_names, muscle_forces=part("muscle_forces"),
-            actuator_names=self.actuator_names, actuator_forces=part("actuator_forces"),
-            contact_names=self.contact_names, contact_feet=self.contact_feet,
-            contact_positions=part("contact_positions", True),
-            contact_forces=part("contact_forces", True),
-            foot_names=self.foot_names, foot_bodies=self.foot_bodies,
-            foot_forces=part("foot_forces", True), foot_cops=part("foot_cops", True),
-            foot_torques=part("foot_torques", True),
-            model=self.model, body_weight=bw,
-            stamp_ns=sec * 1_000_000_000 + nsec)
+_ROWS3 = frozenset({"contact_positions", "contact_forces", "foot_forces", "foot_cops",
+                    "foot_torques"})
+_new_state = object.__new__
+
+
+def _direct_fields() -> set | None:
+    """GaitState's field names if an instance may be made by filling its __dict__ (a plain
+    dataclass without slots whose __post_init__ only normalizes types), else None."""
+    import dataclasses
+
+    if not dataclasses.is_dataclass(GaitState) or hasattr(GaitState, "__slots__"):
+        return None
+    return {f.name for f in dataclasses.fields(GaitState)}
 
 
 def _states_equal(a: GaitState, b: GaitState) -> bool:
@@ -763,7 +781,10 @@ class GaitStateCdr:
             t = _StateTemplate(data)
             ref = self.verify(data)
             mine = t.decode(data)
-            ok = mine is not None and _states_equal(mine, ref)
+            # (and holds the attributes the constructor makes: a __post_init__ that derives
+            # more than it is given would be skipped by the direct assembly)
+            ok = (mine is not None and _states_equal(mine, ref)
+                  and vars(mine).keys() == vars(ref).keys())
             if ok:
                 ref.validate()
         except Exception:  # noqa: BLE001 - not a layout this decoder can take: the full decoder
@@ -820,7 +841,6 @@ class SupportCdr:
         self._buf = buf
         f = np.frombuffer(buf, np.float64, count=o // 8, offset=4)  # float64 slots, a view
         self._arrays = [f[d // 8:d // 8 + k] if d is not None else f[0:0] for _, d in arr]
-        self._totals = f[self._tot_off // 8:self._tot_off // 8 + 8]
         self._tails: dict = {}
 
     def _tail(self, enforced, events, status) -> bytes:
@@ -857,17 +877,20 @@ class SupportCdr:
         _STAMP.pack_into(buf, 4, ns // 1_000_000_000, ns % 1_000_000_000)
         _F64S.pack_into(buf, 4 + self._t_off, float(res.time))
         a = self._arrays
-        a[0][:] = res.fz_right
-        a[1][:] = res.fz_left
-        a[2][:] = res.fz_total
+        a[0][:] = fr = res.fz_right
+        a[1][:] = fl = res.fz_left
+        a[2][:] = ft = res.fz_total
         a[3][:] = res.com_az
         a[4][:] = res.fz_per_newton
-        tot = self._totals
-        tot[0:3] = res.total
-        tot[3:6] = res.measured
-        err = float(np.max(np.abs(tot[0:3] - tot[3:6])))
-        tot[6] = err
+        # the totals as contributions_to_fields has them (FrameResult.total and .measured,
+        # |total - measured| at most, NaN if any is), in Python floats: ~10 numpy calls fewer
+        t0, t1, t2 = float(fr.sum()), float(fl.sum()), float(ft.sum())
+        m0, m1 = float(res.measured_right[2]), float(res.measured_left[2])
+        m2 = m0 + m1
+        d0, d1, d2 = abs(t0 - m0), abs(t1 - m1), abs(t2 - m2)
+        err = max(d0, d1, d2) if d0 == d0 and d1 == d1 and d2 == d2 else math.nan
         bw = self.body_weight
-        tot[7] = err / bw if bw and math.isfinite(bw) else math.nan
-        return bytes(buf) + self._tail(tuple(res.enforced_points), tuple(res.events),
-                                       res.status)
+        _TOTALS.pack_into(buf, 4 + self._tot_off, t0, t1, t2, m0, m1, m2, err,
+                          err / bw if bw and math.isfinite(bw) else math.nan)
+        return b"".join((buf, self._tail(tuple(res.enforced_points), tuple(res.events),
+                                         res.status)))

@@ -258,3 +258,81 @@ def test_support_cdr_writes_what_rclpy_decodes_to_the_same_values():
     msg = deserialize_message(enc.encode(samples.frame_result(0, lay), stamp_ns=7 * 10**9 + 5),
                               SupportContributions)
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (7, 5)
+
+
+def _assert_same_state(fast: GaitState, ref: GaitState):
+    """Every attribute equal, of the same type, arrays of the same dtype and shape."""
+    assert vars(fast).keys() == vars(ref).keys()
+    for k, b in vars(ref).items():
+        a = getattr(fast, k)
+        if isinstance(b, np.ndarray):
+            assert isinstance(a, np.ndarray) and a.dtype == b.dtype == np.float64, k
+            assert a.shape == b.shape, k
+            np.testing.assert_array_equal(a, b, err_msg=k)
+        elif isinstance(b, float) and np.isnan(b):
+            assert isinstance(a, float) and np.isnan(a), k
+        else:
+            assert type(a) is type(b) and a == b, k
+
+
+@pytest.mark.parametrize("plates", [True, False])  # CDR of 8k + 4 bytes, of 8k bytes
+def test_gait_state_cdr_fast_path_equals_the_full_decoder_across_layout_changes(plates):
+    """A stream whose layout changes mid-stream (other names, other lengths) and back: every
+    state the fast path takes equals the full decoder's, attribute by attribute."""
+    to_cdr, full = _rclpy_cdr()
+    dec = M.GaitStateCdr(full)
+
+    def gait_state(i):
+        return samples.gait_state(i, force_plates=plates)
+
+    assert len(to_cdr(gait_state(0))) % 8 == (4 if plates else 0)
+    renamed = [gait_state(i) for i in range(20, 24)]
+    for s in renamed:
+        s.coordinate_names = tuple(n + "_x" for n in s.coordinate_names)
+    fewer = [gait_state(i) for i in range(30, 34)]
+    for s in fewer:  # one contact point less: another message length
+        s.contact_names, s.contact_feet = s.contact_names[:-1], s.contact_feet[:-1]
+        s.contact_positions, s.contact_forces = s.contact_positions[:-1], s.contact_forces[:-1]
+    unknown_bw = gait_state(40)
+    unknown_bw.body_weight = float("nan")
+    stream = ([gait_state(i) for i in range(4)] + renamed + fewer
+              + [gait_state(i) for i in range(10, 13)] + [unknown_bw])
+    fast = 0
+    for s in stream:
+        data = to_cdr(s)
+        got = dec.decode(data)
+        ref = full(data)
+        if got is not None:
+            fast += 1
+            _assert_same_state(got, ref)
+            got.validate()
+    # each new layout's first state in full, every other one fast (the first layout comes
+    # back known, as does its state with body_weight unknown)
+    assert fast == len(stream) - 3 and dec.fast == fast and dec.slow == 3
+
+
+def test_support_cdr_bytes_are_the_reference_encoders():
+    """SupportCdr writes the bytes of the schema's own CDR encoder (mcap_ros2's, zero padding)
+    for contributions_to_fields, including NaN totals, an unknown body weight and changing
+    enforced points, events and status."""
+    from gait_support import cdr
+
+    ref = cdr.codec(T.SUPPORT_CONTRIBUTIONS, M.schema_text(T.SUPPORT_CONTRIBUTIONS))
+    for lay in (samples.layout(), M.layout_from_msg(
+            {**M.layout_to_fields(samples.layout()), "body_weight": float("nan"),
+             "layout_id": 0}, check=False)):
+        enc = M.SupportCdr(lay)
+        for i in range(8):
+            res = samples.frame_result(i, lay)
+            if i == 2:
+                res.measured_left = np.array([0.0, 0.0, np.nan])
+            if i == 3:
+                res.enforced_points, res.events = (), ()
+            if i == 4:
+                res.events = ("HS_r", "TO_l")
+            if i == 5:
+                res.fz_right = res.fz_right.copy()
+                res.fz_right[0] = np.inf
+            for stamp in (None, 7 * 10**9 + 5):
+                want = ref.encode(M.contributions_to_fields(res, stamp))
+                assert enc.encode(res, stamp) == want, (i, stamp)
