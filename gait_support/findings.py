@@ -103,7 +103,9 @@ def check(s: Series, foot: str = "r") -> list[Finding]:
     gr = s.group(foot, kind="gravity")
     out.append(Finding("Gravity's share stays below 0.5 BW in stance",
                        f"max {gr[ws].max() / bw:.2f} BW", gr[ws].max() < 0.5 * bw))
-    before, after = win(ev["HS"], ev["FF"]), win(ev["HO"] + 0.02, ev["TO"])
+    # the FF event is the first frame with the forefoot loaded: the foot is flat from that frame,
+    # so "before FF" is HS ≤ t < FF (the flat-foot frame itself is not "not flat")
+    before, after = (t >= ev["HS"]) & (t < ev["FF"]), win(ev["HO"] + 0.02, ev["TO"])
     notflat = before | after
     gmax_nf = gr[notflat].max() if notflat.any() else 0.0
     parts = []

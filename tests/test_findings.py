@@ -132,3 +132,17 @@ def test_muscles_carry_most_of_the_support(series):
         loaded = grf > 0.2 * bw
         ml = series.group(foot, kind={"muscle", "ligament"})[w][loaded] / grf[loaded]
         assert np.percentile(ml, 10) >= 0.45, foot
+
+
+def test_gravity_window_before_foot_flat_excludes_the_foot_flat_frame(series):
+    """The FF event is the first frame with the forefoot loaded, so the foot is flat from that
+    frame: the "not flat" window before it is HS ≤ t < FF (the DF statement keeps HS→FF)."""
+    import re
+
+    from gait_support.findings import _events_of
+    for foot in "rl":
+        ev = _events_of(series, foot)
+        f = next(f for f in check(series, foot) if f.statement.startswith("... and below 0.1"))
+        m = re.search(r"before FF [\d.]+ BW at t = ([\d.]+) s", f.value)
+        assert m, f.value
+        assert ev["HS"] <= float(m.group(1)) < ev["FF"]
