@@ -31,7 +31,8 @@ pre-built CDR buffer (messages.SupportCdr, checked against rclpy's own message o
 the group topics come from one matrix product. run_node calls ``hot_wait``, which waits on the
 state subscription itself and takes every state queued; the executor (timers, services) spins
 without waiting every 50 ms. At shutdown the node logs its thread's CPU time per state: the
-engine's, the rest of the handling, and the waiting.
+engine's, the rest of the handling (and of it encoding and publishing the frame: across processes
+mostly the UDP send), and the waiting.
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ import traceback
 
 from .. import topics as T
 from .common import (RateLimitedLog, SubscriptionWaiter, info_callbacks_supported, qos_profile,
-                     run_node, take_queued)
+                     run_node)
 
 # the groups a plain subscriber can plot (seed Figs. 1, 3, 4): muscles by group and side
 GROUP_TOPICS = ("DF", "GMAX", "VAS", "GMEDA", "GMEDP", "SOL", "GAS", "HAMS", "RF", "ADM",
@@ -108,6 +109,7 @@ def _node_class():
             self._groups_dt = 1.0 / groups_rate if groups_rate > 0 else 0.0
             self._last_group_t = -float("inf")
             self.stop_after = int(p("stop_after", 0).value)  # exit after this many states (0: never)
+            self.finished = False  # set by stop_after: run_node ends the loop
             model = load_model(self.model_spec, self.actuators or None)
             self.dec = Decomposer(model, threshold_bw=self.threshold_bw,
                                   regularization=self.regularization,
@@ -163,7 +165,7 @@ def _node_class():
                                  os.path.splitext(os.path.basename(spec))[0]}
             self._msg = SupportContributions()
             # CPU time of this thread: in on_state (all of a state's handling), in the engine
-            self._cpu_states = self._cpu_engine = 0.0
+            self._cpu_states = self._cpu_engine = self._cpu_publish = 0.0  # (publish: and encode)
             self._cpu0 = time.thread_time()
             self.create_timer(1.0, self.publish_status)
             self._listened = set()
@@ -239,10 +241,30 @@ def _node_class():
                 time.sleep(timeout_s)
                 return
             if self._waiter.wait(timeout_s):
-                for got in take_queued(self.sub, self.drain_max):
-                    self.on_state(*got)
-                    if getattr(self, "finished", False):
+                self._take_all()
+
+        def _take_all(self) -> None:
+            """Handle every state queued (at most drain_max), taken with the subscription's
+            handle entered once (as take_queued does, a failing take means shutting down)."""
+            sub = self.sub
+            h, mt, raw, on_state = sub.handle, sub.msg_type, sub.raw, self.on_state
+            try:
+                h.__enter__()
+            except Exception:  # noqa: BLE001 - shutting down: the executor takes over
+                return
+            try:
+                for _ in range(self.drain_max):
+                    try:
+                        got = h.take_message(mt, raw)
+                    except Exception:  # noqa: BLE001 - shutting down
                         return
+                    if got is None:
+                        return
+                    on_state(*got)
+                    if self.finished:
+                        return
+            finally:
+                h.__exit__(None, None, None)
 
         # -- states ----------------------------------------------------------------------------
         def _check_sequence(self, info) -> None:
@@ -299,10 +321,8 @@ def _node_class():
             executor wake-up per burst instead of one per state — the SingleThreadedExecutor's
             wait set costs more than a frame's decomposition at 1 kHz."""
             self.on_state(msg, info)
-            for got in take_queued(self.sub, self.drain_max):
-                self.on_state(*got)
-                if getattr(self, "finished", False):
-                    return
+            if not self.finished:
+                self._take_all()
 
         def on_state(self, msg, info):
             t_in = time.thread_time()
@@ -342,7 +362,8 @@ def _node_class():
                 try:
                     res = self.dec.decompose(st, status=status)
                 finally:
-                    self._cpu_engine += time.thread_time() - t_e
+                    t_x = time.thread_time()
+                    self._cpu_engine += t_x - t_e
             except (InputError, ValueError) as e:
                 self._reject(str(e))
                 return
@@ -357,6 +378,7 @@ def _node_class():
                 self._publish(res, st, t)
             except Exception as e:  # noqa: BLE001 - a frame that cannot be sent is dropped
                 self._internal_error(e)
+            self._cpu_publish += time.thread_time() - t_x
             self._maybe_finish()
 
         def _internal_error(self, e: Exception) -> None:
@@ -377,7 +399,10 @@ def _node_class():
                 self._layout = lay
                 self._encoder = self._make_encoder(res, st.stamp_ns)
             if self._encoder is not None:
-                self.pub_support.publish(self._encoder.encode(res, st.stamp_ns))
+                data = self._encoder.encode(res, st.stamp_ns)
+                h = self.pub_support.handle  # (rclpy's publish() checks the type first)
+                with h:
+                    h.publish_raw(data)
             else:
                 self.pub_support.publish(fill_ros_msg(self._msg,
                                                       contributions_to_fields(res, st.stamp_ns)))
@@ -450,7 +475,8 @@ def _node_class():
                 self.get_logger().info(
                     f"CPU of the node's thread per state received: {1e6 * total / n:.0f} µs, "
                     f"of which the engine {1e6 * self._cpu_engine / n:.0f} µs, the rest of the "
-                    f"state's handling {1e6 * (self._cpu_states - self._cpu_engine) / n:.0f} µs, "
+                    f"state's handling {1e6 * (self._cpu_states - self._cpu_engine) / n:.0f} µs "
+                    f"(encoding and publishing the frame {1e6 * self._cpu_publish / n:.0f} µs), "
                     f"waiting and the executor {1e6 * (total - self._cpu_states) / n:.0f} µs; "
                     f"states decoded fast {self._decoder.fast}, in full {self._decoder.slow}; "
                     f"frames written {'as CDR' if self._encoder else 'by rclpy'}")
