@@ -99,11 +99,17 @@ class Ligament:
     damping: float = 0.0  # N m s/rad
 
 
+# a ligament torque above this (N·m; ligaments give at most some hundreds) means a pose far
+# beyond the ligament's limit (a corrupt or unwrapped angle): refused, not decomposed
+MAX_LIGAMENT_TORQUE = 1e6
+
+
 class LigamentTorques:
     """Γ(q, q̇) of Eq. 1 for all of a model's ligaments at once (the :class:`Ligament` law)."""
 
     def __init__(self, ligaments: Sequence[Ligament], coordinate_index: dict, n: int):
         self.n = n
+        self.names = {i: c for c, i in coordinate_index.items()}
         self.idx = np.array([coordinate_index[x.coordinate] for x in ligaments], dtype=int)
         self.par = np.array([[x.lower, x.upper, x.k_lower, x.b_lower, x.k_upper, x.b_upper,
                               x.damping] for x in ligaments], float).reshape(-1, 7)
@@ -122,8 +128,26 @@ class LigamentTorques:
         if not len(self.idx):
             return np.zeros(self.n)
         # both exponentials in one call: exp(−b_lower(q − lower)) and exp(b_upper(q − upper))
-        e = np.exp(self._rate * (q[self._idx2] - self._at))
-        return e @ self._k - self._c * qd
+        # (exponents capped at 60: far past any limit the torque is refused below, not overflowed)
+        e = np.exp(np.minimum(self._rate * (q[self._idx2] - self._at), 60.0))
+        t = e @ self._k - self._c * qd
+        if not t @ t <= MAX_LIGAMENT_TORQUE ** 2:
+            self._refuse(q, qd, t)
+        return t
+
+    def _refuse(self, q, qd, t):
+        """A torque that is not physical: a pose far beyond a ligament's limit, or a speed far
+        beyond any joint's (its damping)."""
+        from .state import StateError
+        j = int(np.argmax(np.where(np.isfinite(t), np.abs(t), np.inf)))
+        k = int(np.nonzero(self.idx == j)[0][0])
+        lo, hi = self.par[k, 0], self.par[k, 1]
+        what = (f"q: coordinate {self.names[j]} = {q[j]:.4g} rad is "
+                f"{(q[j] - hi if q[j] > hi else lo - q[j]):.3g} rad beyond its ligament limits "
+                f"[{lo:.3g}, {hi:.3g}]" if not lo <= q[j] <= hi
+                else f"qd: coordinate {self.names[j]} moves at {qd[j]:.4g} rad/s")
+        raise StateError(f"{what}: the ligament torque ({t[j]:.3g} N·m) is not physical (above "
+                         f"{MAX_LIGAMENT_TORQUE:.0e} N·m)")
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,9 @@ import numpy as np
 from .errors import InputError
 
 
+# no quantity of a gait state in SI units comes near this (angles, m, m/s, N, N·m); a value above
+# it is a corrupt field, and the decomposition of such values could overflow
+MAX_ABS = 1e12
 _UNIQUE_NAMES: set = set()  # name tuples already checked for repeats
 _LAST_NAMES: list = [None]  # the last checked ones (a stream's states share their name tuples)
 
@@ -94,15 +97,19 @@ class GaitState:
                 raise StateError(f"{name}: {len(arr)} values for {want} {names}")
             if want > max_len:
                 raise StateError(f"{name}: {len(arr)} values, more than {max_len}")
-        # one pass over every value: x·x is finite only if every x is (a NaN or inf makes it NaN
-        # or inf; a finite overflow is then cleared by the per-field check)
+        # one pass over every value: x·x ≤ MAX_ABS² holds only if every x is finite and within
+        # ±MAX_ABS (a NaN makes the comparison false); if not, the per-field check says which
         x = np.concatenate((self.q, self.qd, self.qdd, self.muscle_forces, self.actuator_forces,
                             self.contact_positions, self.contact_forces, self.foot_forces,
                             self.foot_cops, self.foot_torques), axis=None)
-        if not math.isfinite(x @ x):
+        if not x @ x <= MAX_ABS * MAX_ABS:
             for name, arr, _, _ in checks:
                 if not np.all(np.isfinite(arr)):
                     raise StateError(f"{name}: not finite (NaN or inf)")
+            for name, arr, _, _ in checks:
+                if arr.size and np.abs(arr).max() > MAX_ABS:
+                    raise StateError(f"{name}: a value of magnitude {np.abs(arr).max():.3g}, "
+                                     f"above {MAX_ABS:.0e} (SI units)")
         if self.contact_feet and len(self.contact_feet) != len(self.contact_names):
             raise StateError(f"contact_feet: {len(self.contact_feet)} values for "
                              f"{len(self.contact_names)} contact_names")

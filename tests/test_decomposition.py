@@ -225,6 +225,16 @@ def test_gravity_alone_with_both_feet_flat_carries_some_weight(model):
     ("muscle_names", lambda s: setattr(s, "muscle_names",
                                        ("nope",) + s.muscle_names[1:]), "muscle_names: unknown"),
     ("contact_forces", lambda s: s.contact_forces.__setitem__((0, 2), np.inf), "contact_forces"),
+    ("muscle_forces", lambda s: s.muscle_forces.__setitem__(1, -3e13),
+     r"muscle_forces: a value of magnitude 3e\+13, above 1e\+12"),
+    # knee ligament: 2 N·m·exp(20/rad · 0.8 rad) = 1.78e7 N·m at 0.8 rad past its 2.2-rad limit
+    ("q", lambda s: s.q.__setitem__(s.coordinate_names.index("knee_r"), 3.0),
+     r"q: coordinate knee_r = 3 rad is 0.8 rad beyond its ligament limits \[0, 2.2\]: the "
+     r"ligament torque \(-1.78e\+07 N·m\) is not physical"),
+    # and its damping, 0.5 N·m·s/rad, at 1e7 rad/s
+    ("qd", lambda s: (s.q.__setitem__(s.coordinate_names.index("knee_r"), 1.0),
+                      s.qd.__setitem__(s.coordinate_names.index("knee_r"), 1e7)),
+     r"qd: coordinate knee_r moves at 1e\+07 rad/s: the ligament torque \(-5e\+06 N·m\)"),
 ])
 def test_bad_states_are_named(model, field, mutate, msg):
     st = random_state(model, np.random.default_rng(0))

@@ -175,8 +175,8 @@ def decomposer():
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.data())
 def test_decompose_gives_a_frame_or_an_input_error(decomposer, data):
-    """The model's own names with arbitrary values (huge, tiny, NaN, inf): a result or an
-    InputError — what the decomposition node relies on to drop a frame and go on."""
+    """The model's own names with arbitrary values (huge, tiny, NaN, inf): a finite result or
+    an InputError — what the decomposition node relies on to drop a frame and go on."""
     m = decomposer.model
     vals = st.one_of(finite, st.sampled_from([1e300, -1e300, 1e-300, 0.0, math.nan, math.inf]))
 
@@ -191,9 +191,15 @@ def test_decompose_gives_a_frame_or_an_input_error(decomposer, data):
                   contact_positions=arr(3 * nc).reshape(-1, 3),
                   contact_forces=arr(3 * nc).reshape(-1, 3), body_weight=m.body_weight)
     try:
-        decomposer.decompose(s)
-    except InputError:
-        pass
+        r = decomposer.decompose(s)
+    except InputError as e:
+        assert str(e) and "\n" not in str(e)
+        return
+    # a state that passes the checks gives finite contributions (no overflow, no NaN)
+    for f in ("fz_right", "fz_left", "fz_total", "com_az", "force_right", "force_left",
+              "point_forces"):
+        assert np.all(np.isfinite(getattr(r, f))), f
+    assert np.all(np.isfinite(r.fz_per_newton[decomposer.cols.muscles]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -456,7 +462,9 @@ def test_osim_with_a_number_replaced(tmp_path, osim_texts, data):
 def test_corrupt_header_record_is_a_bag_error(tmp_path, valid_bag):
     p = tmp_path / "m.mcap"
     p.write_bytes(mutate(valid_bag, [("repeat", 0.0, 29, b"", 1)]))
-    only_project_errors(_read_bag, p)
+    with pytest.raises(bag.BagError, match=r"m\.mcap: corrupt header record") as e:
+        _read_bag(p)
+    assert "\n" not in str(e.value)
 
 
 def test_bag_error_is_an_input_error():
@@ -468,7 +476,9 @@ def test_read_states_of_a_wrong_type_bag_is_a_bag_error(tmp_path):
     with bag.BagWriter(p) as w:
         w.add_topic(T.STATE, "std_msgs/msg/Float64")
         w.write(T.STATE, {"data": 1.0}, 1)
-    only_project_errors(_read_bag, p)
+    with pytest.raises(bag.BagError, match=r"wrong\.mcap: /gait_support/state holds "
+                       r"std_msgs/msg/Float64, not gait_support_msgs/msg/GaitState"):
+        _read_bag(p)
 
 
 def test_xml_encoding_unknown_is_an_input_error(tmp_path):
@@ -476,11 +486,13 @@ def test_xml_encoding_unknown_is_an_input_error(tmp_path):
     (tmp_path / "grf.mot").write_bytes(small_mot())
     p = tmp_path / "loads.xml"
     p.write_bytes(small_loads_xml().replace(b"UTF-8", b"UTF0", 1))
-    only_project_errors(read_external_loads, p)
+    with pytest.raises(InputError, match=r"loads\.xml: cannot parse: unknown encoding"):
+        read_external_loads(p)
 
 
 def test_write_states_of_a_state_with_nan_time(tmp_path):
     from gait_support import samples
     s = samples.gait_state(0)
     s.time, s.stamp_ns = math.nan, None
-    only_project_errors(bag.write_states, tmp_path / "x.mcap", [s])
+    with pytest.raises(bag.BagError, match=r"x\.mcap: state 0: time nan s cannot be a log time"):
+        bag.write_states(tmp_path / "x.mcap", [s])
