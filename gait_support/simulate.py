@@ -181,7 +181,7 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   ankle; in gait2354 the calcn origin lies 4.9 cm (generic) – 5.4 cm (subject01) behind the
   ankle centre, the subject's heel marker 2 cm further back). Cause (2) holds: gravity at heel strike 0.19 →
   0.10–0.11 BW and 0.05–0.06 BW over the heel rocker (base: 0.10–0.12). But the check's window
-  before foot flat is closed, HS ≤ t ≤ FF, and at the FF frame itself the forefoot points are
+  before foot flat was closed, HS ≤ t ≤ FF (now HS ≤ t < FF), and at the FF frame itself the forefoot points are
   loaded (that is how FF is detected), the foot is flat and gravity is 0.15 BW on the bundled
   walk, 0.16–0.21 BW with the heels moved back (14–18 % of the 1.17 BW GRF; the seed gives 20–50 %
   of the GRF with the foot flat, i.e. ≥ 0.23 BW at that GRF). So no walk that also agrees with
@@ -202,6 +202,32 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   bundled walk: −11°, 3.3 rad/s, 34°; normative −6° flexing, 35°), and the swing offset must
   reverse it (hip q̈ 216 rad/s², 140 N m reserve). Fixing pre-swing (a push-off that folds the leg,
   which needs the toe loaded after metatarsal-off, see "Loading the toe") comes before the knee.
+* *Toe rocker (issue 9, last part; ``met_off``, ``toe_rise``, ``toe_rise_span``; off by default,
+  bundled walk unchanged).* The switch from the metatarsal pivot to the toe point can be C² and
+  slip-free only if the MTP axis lies on the metatarsal line (both points at rest at metatarsal-off
+  otherwise force the hindfoot's angular velocity and acceleration to zero there). Experiment, a
+  model variant (not the default model): the MTP joint 2 cm lower (on the metatarsal line; the
+  toes' COM and toe point moved with it, world positions unchanged) and the heel points 2 cm
+  back. Then the toes stay flat and fixed from heel off (toe point loaded: it takes the MTP
+  ligament's moment, the windlass), the hindfoot turns about the MTP axis, and from metatarsal-off
+  the whole foot turns about the toe line (heel rise as above, 38° MTP at toe off). Metatarsal-off
+  at 0.50 of the cycle (the second peak) leaves 1.1 BW on the toe alone, whose MTP moment only the
+  mtp reserve holds (actuators +1.1 BW, SOL+GAS 0 % of the second peak; 5 of 10). At 0.555
+  (foot load ~0.5 BW), ``toe_rise`` 25° over 0.10 of the cycle, pre-swing is physiological:
+  ``min_knee_flexion`` 25°: knee 43° and hip −5° flexing at 61°/s at toe off (bundled: 34°, −11°
+  extending), hip flexion reserve < 14 N m (bundled 111), largest reserves subtalar 21 / ankle
+  14 N m, pelvis residual RMS 0.25 % BW (0.64), GRF 1.18 / 1.18 / 0.80 BW; but 7 of 10: the first
+  peak's third group is ADM (not GMAX), mid-stance VAS 0.51 > GMED 0.11 BW (knee 27–33°), gravity
+  0.11 BW at heel strike (t = 0.030 s). ``min_knee_flexion`` 20 / 15 / 10°: knee 22 / 19 / 16° at
+  heel strike, 23–30 / 19–28 / 15–26° in mid-stance, VAS 0.46 / 0.41 / 0.36 against GMED 0.14 /
+  0.18 / 0.21 BW, contralateral ≤ 15 % / 15 % / 17 %, first peak third ADM / GMAX / GMEDA: 7 / 8 /
+  6 of 10 (15° meets 8 with contralateral at the 15 % limit: a scan's point, not kept). Gravity
+  at heel strike stays 0.10–0.11 BW (the t = 0.030 s frame, GRF 0.07 BW; every later frame before
+  FF lower). Its physics is not yet good enough for the bundled walk either: the faster foot
+  motion of the toe rocker leaves loaded points up to 1.5e-7 m off the ground and slipping up to
+  1.3e-7 m per frame on the 330-sample grid (the check is 1e-8 m; a finer ``grid`` is untried).
+  So neither mid-stance nor heel-strike gravity is fixed by pre-swing: with the trailing leg now
+  folding, the mid-stance crouch (VAS) remains, set by the heel-strike reach (above).
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
@@ -485,6 +511,13 @@ class WalkParameters:
     met_share: str = "smooth"
     heel_rocker_lead: float = 0.08  # of the cycle (0: the normative pitch blended from heel strike)
     heel_rise_span: float = 0.32  # of the cycle (0: the normative foot pitch, floored)
+    # toe rocker: from metatarsal-off (``met_off``, 0: none) the toes turn about the line through
+    # the toe point (parallel to the metatarsal line) by a quintic step to ``toe_rise`` deg,
+    # reached ``toe_rise_span`` later; the toe point is loaded from heel off to toe off, the
+    # metatarsal points until metatarsal-off. Needs the MTP axis on the metatarsal line.
+    met_off: float = 0.0
+    toe_rise: float = 20.0  # deg
+    toe_rise_span: float = 0.14  # of the cycle
     swing_tau_v: float = 0.20  # of the cycle: the stance velocity offset decays after toe off
     swing_tau_a: float = 0.10  # of the cycle: the stance acceleration offset decays after toe off
     swing_tau_v_hs: float = 0.08  # of the cycle: the same before heel strike
@@ -863,6 +896,10 @@ class WalkDesign:
         thr = self.p.load_margin * 2 * self.p.f_min * self.model.body_weight
         heel = (1 - share) * F >= thr
         met = share * F >= thr
+        if self.p.met_off and self.stance_index(t, s)[1] >= self.p.met_off:
+            met = False  # the toe rocker: the metatarsal heads are off the ground
+            if not heel:
+                return False, False, F, 1.0
         if heel and met:
             return True, True, F, share
         if heel:
@@ -886,6 +923,12 @@ class WalkDesign:
             R, pos = self.flat_pose(s, k)
             hc = (R @ self.foot[s]["hc"] + pos)[:2]
             mc = (R @ self.foot[s]["mc"] + pos)[:2]
+            if self.p.met_off:
+                # the centre of pressure moves from the metatarsal heads to the toe point over
+                # the toe rocker's first half (the toe point loaded from heel off)
+                ph = self.stance_index(t, s)[1]
+                x = float(_smoothstep((ph - self.p.met_off + 0.02) / 0.04))
+                mc = (1 - x) * mc + x * self.toe_line(s, k)[0][:2]
             num += Fe * ((1 - sh) * hc + sh * mc)
             den += Fe
         if den <= 0 and getattr(self, "_fz_total", None) is not None:
@@ -948,13 +991,48 @@ class WalkDesign:
                 self._thn[ss] = make_interp_spline(ts, v, k=5, bc_type="periodic")
         return float(self._thn[s](np.mod(t, self.T)))
 
+    def toe_pitch(self, t, s, k):
+        """The toe rocker's pitch (toe up +, rad; ≤ 0) about the toe line at time t."""
+        p = self.p
+        if not p.met_off:
+            return 0.0
+        ph = self.phase(t, s) - k
+        return -np.deg2rad(p.toe_rise) * float(_smoothstep((ph - p.met_off) / p.toe_rise_span))
+
+    def toe_line(self, s, k):
+        """(toe point, unit axis parallel to the metatarsal line) of foot s flat in stance k."""
+        R, pos = self.flat_pose(s, k)
+        _, u = self.pivot(s, k, "met")
+        cache = self.__dict__.setdefault("_toe_c", {})
+        if s not in cache:  # (toe_in_calcn moves the kinematics: once per foot)
+            cache[s] = self.toe_in_calcn(s, self.mtp0[s])[0]
+        return R @ cache[s] + pos, u
+
     def foot_target(self, t, s, k):
         """Calcn pose (SE3) of foot s at time t during (or extending) its k-th stance."""
         R0, p0 = self.flat_pose(s, k)
         th, which = self.theta_stance(t, s, k)
         c, u = self.pivot(s, k, which)
         Rr = pin.AngleAxis(th, u).matrix()
-        return pin.SE3(Rr @ R0, c + Rr @ (p0 - c)), th
+        R1, p1 = Rr @ R0, c + Rr @ (p0 - c)
+        psi = self.toe_pitch(t, s, k) if which == "met" else 0.0
+        if psi:
+            # toe rocker: the whole foot (toes fixed to the hindfoot's rotation above) turns
+            # about the toe line; the MTP keeps the rocker's relative angle
+            ct, ut = self.toe_line(s, k)
+            Rt = pin.AngleAxis(psi, ut).matrix()
+            R1, p1 = Rt @ R1, ct + Rt @ (p1 - ct)
+        return pin.SE3(R1, p1), th + psi
+
+    def toe_loaded(self, t, s):
+        """Whether the toe point of foot s carries load at time t (toe rocker walks only)."""
+        p = self.p
+        if not p.met_off:
+            return False
+        _, ph = self.stance_index(t, s)
+        F, _ = self.foot_load(t, s)
+        thr = p.load_margin * p.f_min * self.model.body_weight
+        return p.heel_off <= ph < p.stance and F >= thr
 
     # ---- inverse kinematics -----------------------------------------------------------------
     def solve_leg(self, q, s, target: pin.SE3, tol=1e-11, maxit=60, strict=True):
@@ -1762,9 +1840,11 @@ def simulate_walk(model: Model | None = None, duration: float | None = None, rat
         loaded = []
         for s in ("r", "l"):
             heel, met, _, _ = d.loaded_sets(t, s)
+            toe = d.toe_loaded(t, s)
             for c in model.contacts:
                 if c.foot == s and ((roles[c.name] == "heel" and heel)
-                                    or (roles[c.name] == "met" and met)):
+                                    or (roles[c.name] == "met" and met)
+                                    or (roles[c.name] == "toe" and toe)):
                     loaded.append(c.name)
         F, fc, tau_a, viol, status = solver.solve(q[i], qd[i], qdd[i], loaded)
         forces = np.zeros((len(names), 3))
