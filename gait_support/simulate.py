@@ -223,11 +223,18 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   0.18 / 0.21 BW, contralateral ≤ 15 % / 15 % / 17 %, first peak third ADM / GMAX / GMEDA: 7 / 8 /
   6 of 10 (15° meets 8 with contralateral at the 15 % limit: a scan's point, not kept). Gravity
   at heel strike stays 0.10–0.11 BW (the t = 0.030 s frame, GRF 0.07 BW; every later frame before
-  FF lower). Its physics is not yet good enough for the bundled walk either: the faster foot
-  motion of the toe rocker leaves loaded points up to 1.5e-7 m off the ground and slipping up to
-  1.3e-7 m per frame on the 330-sample grid (the check is 1e-8 m; a finer ``grid`` is untried).
-  So neither mid-stance nor heel-strike gravity is fixed by pre-swing: with the trailing leg now
-  folding, the mid-stance crouch (VAS) remains, set by the heel-strike reach (above).
+  FF lower). On the 330-sample grid the metatarsal points just before metatarsal-off are up to
+  1.5e-7 m off the ground and slip 1.3e-7 m per frame (the quintic step's jump in the third
+  derivative rings in the splines); ``grid`` 660: 8.0e-9 m and 8.6e-9 m per frame (the check:
+  1e-8 m), friction ratio ≤ 0.78, the same findings (7 of 10 at 25°; contralateral ≤ 9 %).
+  So neither mid-stance nor heel-strike gravity is fixed by pre-swing. Mid-stance with a
+  near-normal knee (10°: 15–26° over CTO→HO) is VAS 0.36 > GMED 0.21 BW, where the heel-back walk
+  without the toe rocker tied (GMED 0.32 = VAS 0.32): the difference is GMEDP late in mid-stance
+  (t = 0.26–0.34 s: 0.29–0.35 BW there, 0.06–0.09 BW here), the interval in which that walk's
+  swing hip needed its 137 N m flexion reserve (31 N m here) — consistent with that walk's
+  GMEDP holding the pelvis against the swing join rather than supporting the body, i.e. the
+  earlier "straighter knee → GMED beats VAS" rested on the unphysiological join (not proven: a
+  reading of the two time courses).
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
