@@ -50,6 +50,23 @@ def claim_domain_id(seed: int | None = None) -> int:
     raise RuntimeError(f"all ROS domain ids {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1} in use")
 
 
+_RERUN_HOME: list = []
+
+
+def rerun_cli_env(**extra) -> dict:
+    """The environment for the Rerun CLI or viewer in a test: a HOME of its own whose Rerun
+    config has the viewer's usage analytics (on by default) disabled, so that no test sends
+    anything off the machine."""
+    if not _RERUN_HOME:
+        import rerun_cli
+        home = tempfile.mkdtemp(prefix="gait_support_rerun_home_")
+        subprocess.run([str(Path(rerun_cli.__file__).parent / "rerun"), "analytics", "disable"],
+                       env=dict(os.environ, HOME=home, RERUN_ANALYTICS="false"), timeout=60,
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _RERUN_HOME.append(home)
+    return {**os.environ, "HOME": _RERUN_HOME[0], "RERUN_ANALYTICS": "false", **extra}
+
+
 @pytest.fixture(scope="session", autouse=True)
 def ros_session_env(tmp_path_factory):
     """The session's ROS variables, also set in os.environ for this process and its children."""

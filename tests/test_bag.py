@@ -13,6 +13,7 @@ import yaml
 from gait_support import bag, messages as M, samples, topics as T
 
 from test_dds import assert_states_equal
+from conftest import rerun_cli_env
 
 VENV_BIN = Path(sys.executable).parent
 N = 300
@@ -216,7 +217,7 @@ def test_rerun_mcap_check(bag_path):
     if not exe.exists():
         pytest.skip("rerun CLI not installed")
     r = subprocess.run([str(exe), "mcap", "check", str(bag_path)], capture_output=True, text=True,
-                       timeout=120, env={**os.environ, "RERUN_ANALYTICS": "false"})
+                       timeout=120, env=rerun_cli_env())
     assert r.returncode == 0, r.stdout + r.stderr
     lines = [x for x in r.stdout.splitlines() if x.strip().startswith(("ok", "warn", "error"))]
     assert len(lines) == 3 and all(x.split()[0] == "ok" for x in lines), r.stdout

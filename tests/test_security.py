@@ -16,6 +16,7 @@ import pytest
 
 from gait_support import topics as T
 from graph_helpers import Graph, exposed_sockets, sockets_of, walk_bag
+from conftest import rerun_cli_env
 
 PKG = Path(__file__).resolve().parent.parent / "gait_support"
 
@@ -135,7 +136,7 @@ def test_the_documented_viewer_command_listens_on_loopback_only(tmp_path):
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             ports.append(s.getsockname()[1])
-    env = dict(os.environ, HOME=str(tmp_path))  # its first run writes ~/.config/rerun
+    env = rerun_cli_env()  # a HOME of its own, analytics disabled
     p = subprocess.Popen([str(exe), "--bind", "127.0.0.1", "--serve-web", "--web-viewer-port",
                           str(ports[0]), "--port", str(ports[1])], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -149,6 +150,9 @@ def test_the_documented_viewer_command_listens_on_loopback_only(tmp_path):
             time.sleep(0.1)
         assert {c.laddr.port for c in listening} >= set(ports), listening
         assert all(c.laddr.ip in ("127.0.0.1", "::1") for c in listening), listening
+        remote = [c for c in psutil.Process(p.pid).net_connections("inet")
+                  if c.raddr and not c.raddr.ip.startswith(("127.", "::1"))]
+        assert not remote, remote  # nothing connects out
     finally:
         p.kill()
         p.wait(timeout=10)

@@ -16,6 +16,7 @@ import pinocchio as pin
 import pytest
 
 from gait_support import bag, report, rerun_view as RV, summary
+from conftest import rerun_cli_env
 from gait_support.batch import decompose_stream
 from gait_support.decomposition import Decomposer
 from gait_support.messages import contributions_to_fields, layout_to_fields, state_to_fields
@@ -82,7 +83,7 @@ def test_recording_has_the_figure_entities_and_a_blueprint(rrd):
     assert want <= ents, want - ents
     # the default blueprint travels with the recording (a blueprint store in the same file)
     out = subprocess.run([str(_rerun_exe()), "rrd", "stats", str(rrd)], capture_output=True,
-                         text=True, timeout=60, env={**os.environ, "RERUN_ANALYTICS": "false"})
+                         text=True, timeout=60, env=rerun_cli_env())
     assert out.returncode == 0, out.stderr[-2000:]
     assert "/container/" in out.stdout and "/view/" in out.stdout
 
@@ -360,8 +361,7 @@ def viewer(tmp_path_factory):
     port = s.getsockname()[1]
     s.close()
     log = tmp_path_factory.mktemp("viewer") / "viewer.log"
-    env = {**os.environ, "WGPU_BACKEND": "vulkan", "RERUN_ANALYTICS": "false",
-           "XDG_RUNTIME_DIR": str(log.parent)}
+    env = rerun_cli_env(WGPU_BACKEND="vulkan", XDG_RUNTIME_DIR=str(log.parent))
     proc = subprocess.Popen([str(_rerun_exe()), "--headless", "--bind", "127.0.0.1",
                              "--port", str(port), "--hide-welcome-screen"],
                             stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env)
