@@ -344,7 +344,7 @@ def test_killed_writer_loses_at_most_the_open_chunk(tmp_path, child_env):
     assert n - per_chunk <= len(got) < n, (len(got), per_chunk)
     for i, st in enumerate(got):
         assert_states_equal(samples.gait_state(i), st, skip=())
-    assert not r.report.complete and r.report.unreadable_bytes >= 0
+    assert not r.report.complete  # (no summary: the writer never closed the file)
 
 
 def test_not_mcap_errors_name_the_file(tmp_path):

@@ -2,7 +2,6 @@
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from gait_support.decomposition import Decomposer
@@ -71,4 +70,3 @@ def test_recording_closes_within_the_dynamic_inconsistency_of_the_data(trial):
     dec = Decomposer(model, threshold_bw=15.0 / model.body_weight)
     err = np.array([dec.decompose(s).closure_error_bw for s in states])
     assert np.sqrt(np.mean(err ** 2)) < 0.05
-    assert pin is not None
