@@ -25,6 +25,9 @@ class RunResult:
     rrd: Path | None
     states: int
     codes: dict
+    # why the nodes were stopped, or None when every one finished by itself: "drain" (still
+    # running drain_s after the replay ended), "timeout", "signal" (Ctrl-C), "failure" (one failed)
+    stopped: str | None = None
 
 
 def count_states(bag_path) -> int:
@@ -110,6 +113,7 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     codes = {}
+    why = None
     try:
         for name in ("logger", "decomposition", "replay"):
             running[name] = subprocess.Popen(procs[name], env=env, stdout=out, stderr=out,
@@ -124,17 +128,22 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                     del running[name]
                     if p.returncode != 0:  # one failed: stop the others
                         stopping["flag"] = True
+                        why = why or "failure"
                     elif name == "replay":
                         replay_done = time.monotonic()
             if replay_done is not None and running and time.monotonic() - replay_done > drain_s:
                 print(f"gait-support run: {', '.join(running)} still running {drain_s:g} s after "
                       "the replay ended (states lost or rejected?); stopping", file=sys.stderr)
                 stopping["flag"] = True
+                why = "drain"
             if not loop and time.monotonic() - t0 > limit:
                 print(f"gait-support run: still running after {limit:.0f} s; stopping",
                       file=sys.stderr)
                 stopping["flag"] = True
+                why = "timeout"
             time.sleep(0.05)
+        if stopping["flag"] and why is None:
+            why = "signal"
     finally:
         # replay first, then the decomposition, then the logger (it must see the last frames)
         for name in ("replay", "decomposition", "logger"):
@@ -152,4 +161,4 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                 codes[name] = p.wait()
         for s, h in old.items():
             signal.signal(s, h)
-    return RunResult(mcap, rrd_path, n, codes)
+    return RunResult(mcap, rrd_path, n, codes, why)

@@ -190,9 +190,8 @@ def test_an_unexpected_error_on_a_state_is_counted_and_the_node_goes_on(ros_sess
 
 def test_gait_support_run_on_a_bag_with_bad_states_finishes_by_itself(tmp_path):
     """Rejected states have no support message: the decomposition and the logger still stop by
-    themselves (stop_after counts rejections), long before any timeout."""
+    themselves (stop_after counts rejections), not stopped by the launcher's drain timeout."""
     import math
-    import time
     from gait_support import bag, topics as T
     from gait_support.launcher import run_graph
     from graph_helpers import walk_states
@@ -202,14 +201,12 @@ def test_gait_support_run_on_a_bag_with_bad_states_finishes_by_itself(tmp_path):
         states[i].qd[2] = math.nan
     src = tmp_path / "some_bad.mcap"
     bag.write_states(src, states)
-    t0 = time.monotonic()
     res = run_graph(src, tmp_path / "out", rate=4.0, rrd=False, quiet=True, timeout_s=180,
                     drain_s=90)
-    took = time.monotonic() - t0
     assert res.codes == {"replay": 0, "decomposition": 0, "logger": 0}
     counts = {}
     for m in bag.BagReader(res.mcap).raw_messages():
         counts[m.topic] = counts.get(m.topic, 0) + 1
     assert counts[T.STATE] == len(states)
     assert counts[T.SUPPORT] == len(states) - len(bad)
-    assert took < 80, took  # finished by itself, not by the 90 s drain timeout (~10 s when idle)
+    assert res.stopped is None, res.stopped  # every node finished by itself (not by the drain)

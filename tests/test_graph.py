@@ -91,12 +91,10 @@ def test_the_mcap_opens_with_independent_readers(graph_run):
 def test_the_rerun_recording_has_the_support_series(graph_run):
     res, _ = graph_run
     assert res.rrd is not None and res.rrd.stat().st_size > 0
-    import rerun as rr
     from rerun.chunk import RrdReader  # noqa: F401  (needs rerun-sdk[catalog])
     table = RrdReader(str(res.rrd)).stream().collect().reader(
         index="time", contents="/support/**").to_arrow_table()
-    assert table.num_rows >= res.states * 0.99
-    assert rr is not None
+    assert table.num_rows == res.states, (table.num_rows, res.states)  # one row per frame
 
 
 def test_group_topics_carry_each_frames_sums_by_group(ros_session_env):
