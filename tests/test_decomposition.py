@@ -206,14 +206,24 @@ def test_small_regularization_leaves_the_answer(model):
     assert abs(c.fz_total[g] - a.fz_total[g]) > 0.1 * abs(a.fz_total[g])
 
 
-def test_gravity_alone_with_both_feet_flat_carries_some_weight(model):
-    """With q̇ = 0 and no muscle force, gravity's share is between 0 and 1 BW (seed §4)."""
+def test_gravity_alone_with_both_feet_flat_agrees_with_pinocchio(model):
+    """Standing with both feet flat (every point enforced: redundant), gravity alone: each foot's
+    vertical force is that of Pinocchio's own constrained dynamics (per rigid body the resultant
+    is unique), and the total lies between 0 and 1 BW (seed §4)."""
     rng = np.random.default_rng(2)
     st = random_state(model, rng)
     st.q[:] = standing_q(model)
     st.q[model.coordinate_index["knee_r"]] = st.q[model.coordinate_index["knee_l"]] = 0.0
-    res = Decomposer(model).decompose(st)
+    dec = Decomposer(model)
+    res = dec.decompose(st)
+    assert len(res.enforced_points) == len(model.contacts)
+    points = [model.contacts[dec.contact_index[n]] for n in res.enforced_points]
+    zero = np.zeros(model.n)
+    lam = _constrained(model, st.q, zero, zero, points)
     g = res.layout.index("gravity")
+    for foot, fz in (("r", res.fz_right[g]), ("l", res.fz_left[g])):
+        want = sum(lam[i, 2] for i, c in enumerate(points) if c.foot == foot)
+        assert fz == pytest.approx(want, rel=1e-7, abs=1e-7 * model.body_weight), foot
     assert 0.0 < res.fz_total[g] <= model.body_weight * (1 + 1e-9)
 
 
