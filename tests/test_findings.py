@@ -1,4 +1,5 @@
 """The seed's hard facts on the bundled simulated walk, decomposed by the batch tool."""
+import re
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +56,7 @@ def test_centrifugal_forces_are_small_and_reduce_support(series):
 def test_findings_report_every_statement_with_a_number(series):
     fs = check(series, "r")
     assert len(fs) == 10
-    assert all(f.value for f in fs)
+    assert all(re.search(r"\d", f.value) for f in fs), [f.value for f in fs]
     by = {f.statement.split(":")[0]: f for f in fs}
     assert by["HS→FF"].met  # the dorsiflexors before foot-flat
 
@@ -120,7 +121,8 @@ def test_plantarflexors_make_the_second_peak(series):
 
 def test_muscles_carry_most_of_the_support(series):
     """Seed §3: muscles (with ligaments) give most of the vertical GRF in stance (50–95 %).
-    Asserted: at least 45 % in 90 % of the loaded stance frames. Not asserted: the upper end —
+    Asserted: at least the seed's 50 % in 90 % of the loaded stance frames (here 73 %). Not
+    asserted: the upper end —
     on the bundled walk the 90th percentile is 99.8 % (median 97 %, above the seed's 95 %: gravity's
     share is small in the crouched mid-stance), so the findings line is met only just, against its
     100 % limit."""
@@ -131,7 +133,7 @@ def test_muscles_carry_most_of_the_support(series):
         grf = series.measured[w, 0 if foot == "r" else 1]
         loaded = grf > 0.2 * bw
         ml = series.group(foot, kind={"muscle", "ligament"})[w][loaded] / grf[loaded]
-        assert np.percentile(ml, 10) >= 0.45, foot
+        assert np.percentile(ml, 10) >= 0.5, foot
 
 
 def test_gravity_window_before_foot_flat_excludes_the_foot_flat_frame(series):

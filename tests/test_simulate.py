@@ -41,48 +41,64 @@ def _frames(model):
     return pm, pm.createData(), ids
 
 
-def test_equations_of_motion_hold_to_round_off(model, walk):
-    """M q̈ + h = R f_M + τ_lig + τ_act + Σ J_iᵀ f_i, with the moment arms from finite differences
-    of the muscle lengths (the engine's MusclePaths) and contact Jacobians from Pinocchio frames."""
-    from gait_support.decomposition import MusclePaths
-    _, _, states = walk
-    pm, data, ids = _frames(model)
-    cm = model.coordinate_map
-    paths = MusclePaths(model)
-    act = np.array([model.coordinate_index[a.coordinate] for a in model.actuators])
-    for st in states[::7]:
+class _Eq1:
+    """Eq. 1's residual of a state by routes independent of the simulator's force solver:
+    Pinocchio's crba and nonLinearEffects, contact Jacobians of Pinocchio frames added here,
+    moment arms by central differences of the muscle lengths, the ligament law written out."""
+
+    def __init__(self, model):
+        from gait_support.decomposition import MusclePaths
+        self.model = model
+        self.pm, self.data, self.ids = _frames(model)
+        self.paths = MusclePaths(model)
+        self.act = np.array([model.coordinate_index[a.coordinate] for a in model.actuators])
+
+    def _lengths(self, x):
+        pm, data, cm = self.pm, self.data, self.model.coordinate_map
+        xf, _, _, _ = cm.full(x, np.zeros_like(x))
+        pin.forwardKinematics(pm, data, xf)
+        pin.computeJointJacobians(pm, data, xf)
+        H = np.array([Mi.homogeneous for Mi in data.oMi])
+        return self.paths.evaluate(data, H[:, :3, :3], H[:, :3, 3], data.J, x)[0]
+
+    def relative_residual(self, st) -> float:
+        """max |M q̈ + h − (R f_M + τ_lig + τ_act + Σ J_iᵀ f_i)| / (max |M q̈ + h| + BW)."""
+        model, pm, data = self.model, self.pm, self.data
         q, qd, qdd = st.q, st.qd, st.qdd
-        qf, vf, af, T = cm.full(q, qd)
+        qf, vf, af, T = model.coordinate_map.full(q, qd)
         M = pin.crba(pm, data, qf)
         M = np.triu(M) + np.triu(M, 1).T
         h = pin.nonLinearEffects(pm, data, qf, vf)
         lhs = T.T @ (M @ (T @ qdd + af) + h)
         # muscle lengths by central differences in the model coordinates → R = −∂l/∂q
-        def lengths(x):
-            xf, _, _, _ = cm.full(x, np.zeros_like(x))
-            pin.forwardKinematics(pm, data, xf)
-            pin.computeJointJacobians(pm, data, xf)
-            H = np.array([Mi.homogeneous for Mi in data.oMi])
-            return paths.evaluate(data, H[:, :3, :3], H[:, :3, 3], data.J, x)[0]
         R = np.zeros((model.n, len(model.muscles)))
         for j in range(model.n):
             e = np.zeros(model.n)
             e[j] = 1e-6
-            R[j] = -(lengths(q + e) - lengths(q - e)) / 2e-6
+            R[j] = -(self._lengths(q + e) - self._lengths(q - e)) / 2e-6
         tau = R @ st.muscle_forces
         for L in model.ligaments:
             i = model.coordinate_index[L.coordinate]
             tau[i] += (L.k_lower * np.exp(-L.b_lower * (q[i] - L.lower))
                        - L.k_upper * np.exp(L.b_upper * (q[i] - L.upper)) - L.damping * qd[i])
-        np.add.at(tau, act, st.actuator_forces)
+        np.add.at(tau, self.act, st.actuator_forces)
+        pin.forwardKinematics(pm, data, qf)
         pin.computeJointJacobians(pm, data, qf)
         pin.updateFramePlacements(pm, data)
         for name, f in zip(st.contact_names, st.contact_forces):
-            J = pin.getFrameJacobian(pm, data, ids[name], pin.LOCAL_WORLD_ALIGNED)[:3] @ T
+            J = pin.getFrameJacobian(pm, data, self.ids[name], pin.LOCAL_WORLD_ALIGNED)[:3] @ T
             tau += J.T @ f
-        scale = np.abs(lhs).max() + model.body_weight
+        return float(np.max(np.abs(lhs - tau)) / (np.abs(lhs).max() + model.body_weight))
+
+
+def test_equations_of_motion_hold_to_round_off(model, walk):
+    """M q̈ + h = R f_M + τ_lig + τ_act + Σ J_iᵀ f_i, with the moment arms from finite differences
+    of the muscle lengths (the engine's MusclePaths) and contact Jacobians from Pinocchio frames."""
+    _, _, states = walk
+    eq1 = _Eq1(model)
+    for st in states[::7]:
         # finite-difference moment arms: 1e-6 relative
-        assert np.max(np.abs(lhs - tau)) / scale < 1e-6
+        assert eq1.relative_residual(st) < 1e-6
 
 
 def test_velocities_and_accelerations_are_the_derivatives(model, walk):
@@ -94,18 +110,6 @@ def test_velocities_and_accelerations_are_the_derivatives(model, walk):
     fd2 = (qd[2:] - qd[:-2]) / (2 * h)
     assert np.max(np.abs(fd1 - qd[1:-1])) < 1e-4 * (1 + np.abs(qd).max())
     assert np.max(np.abs(fd2 - qdd[1:-1])) < 1e-3 * (1 + np.abs(qdd).max())
-
-
-def eom_residual(solver, st) -> float:
-    """Largest |Eq. 1 residual| (N or N m) of a simulated state: the dynamics minus the muscle,
-    contact and actuator generalized forces, from the force solver's own Jacobians."""
-    b, R = solver.dynamics(st.q, st.qd, st.qdd)
-    r = b - R @ st.muscle_forces
-    for name, f in zip(st.contact_names, st.contact_forces):
-        if np.any(f):
-            r -= solver.contact_jacobian(name).T @ f
-    np.add.at(r, solver.act_coord, -st.actuator_forces)
-    return float(np.max(np.abs(r)))
 
 
 def test_accelerations_bounded(model, walk):
@@ -125,7 +129,7 @@ def test_accelerations_bounded(model, walk):
 
 @pytest.mark.xfail(reason="the swing joins just before heel strike (knee 544, ankle 287) and "
                           "after toe off (hip 243) exceed it (see the module docstring)",
-                   strict=False)
+                   strict=True)
 def test_accelerations_physiological(model, walk):
     _, _, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
@@ -242,7 +246,6 @@ def test_static_optimization_options_keep_the_equations(model):
     squared activations) still give forces within their bounds that satisfy the equations of
     motion (the actuators take the remainder)."""
     from dataclasses import replace
-    from gait_support.simulate import ForceSolver
     p = WalkParameters(grid=110, iterations=3, height_iterations=2)
     d = WalkDesign(model, p).build()
     fmax = np.array([m.max_isometric_force for m in model.muscles])
@@ -251,11 +254,11 @@ def test_static_optimization_options_keep_the_equations(model):
                {"muscle_weighting": "none"}):
         pk = replace(p, **kw)
         states = simulate_walk(model, params=pk, design=d, duration=0.04)
-        solver = ForceSolver(model, d.kin, pk)
+        eq1 = _Eq1(model)
         differs = False
         for st, b0 in zip(states[::2], base[::2]):
             assert np.all(st.muscle_forces >= 0) and np.all(st.muscle_forces <= fmax * (1 + 1e-12))
-            assert eom_residual(solver, st) < 1e-6 * model.body_weight
+            assert eq1.relative_residual(st) < 1e-6
             differs |= not np.allclose(st.muscle_forces, b0.muscle_forces)
         assert differs, kw
 
@@ -266,17 +269,17 @@ def test_kinematics_construction_keeps_the_physics(model):
     the loaded points are on the ground without slip and in their friction cones, and the stance
     knee stays near the normative one (no crouch)."""
     from dataclasses import replace
-    from gait_support.simulate import ForceSolver, walk_parameters
+    from gait_support.simulate import walk_parameters
     p = replace(walk_parameters("kinematics"), grid=220, iterations=3)
     assert p.construction == "kinematics"
     d = WalkDesign(model, p).build()
     states = simulate_walk(model, params=p, design=d, duration=0.2)
-    solver = ForceSolver(model, d.kin, p)
+    eq1 = _Eq1(model)
     fmax = np.array([m.max_isometric_force for m in model.muscles])
     mu = model.spring.mu
     for st in states[::3]:
         assert np.all(st.muscle_forces >= 0) and np.all(st.muscle_forces <= fmax * (1 + 1e-12))
-        assert eom_residual(solver, st) < 1e-6 * model.body_weight
+        assert eq1.relative_residual(st) < 1e-6
         f = st.contact_forces
         assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-9)
     pos = np.array([s.contact_positions for s in states])
