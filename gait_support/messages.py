@@ -18,6 +18,7 @@ from __future__ import annotations
 import array
 import json
 import math
+import warnings
 import os
 import re
 import struct
@@ -517,6 +518,9 @@ def ros_class(msgtype: str):
 CDR_LE = b"\x00\x01"  # encapsulation kind: plain CDR, little endian
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+# the fast decoder's v·v of values near the float range's end overflows to inf, which its check
+# wants (then per value): quietly
+warnings.filterwarnings("ignore", "overflow encountered in matmul", RuntimeWarning, __name__)
 _F64S = struct.Struct("<d")
 _TOTALS = struct.Struct("<8d")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import math
+import warnings
 
 import numpy as np
 
@@ -13,6 +14,8 @@ from .errors import InputError
 # no quantity of a gait state in SI units comes near this (angles, m, m/s, N, N·m); a value above
 # it is a corrupt field, and the decomposition of such values could overflow
 MAX_ABS = 1e12
+# x·x of values near the float range's end overflows to inf, which the check below wants: quietly
+warnings.filterwarnings("ignore", "overflow encountered in matmul", RuntimeWarning, __name__)
 _UNIQUE_NAMES: set = set()  # name tuples already checked for repeats
 _LAST_NAMES: list = [None]  # the last checked ones (a stream's states share their name tuples)
 
