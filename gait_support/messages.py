@@ -18,11 +18,11 @@ from __future__ import annotations
 import array
 import json
 import math
-import warnings
 import os
 import re
 import struct
 import sys
+import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
