@@ -114,8 +114,8 @@ def test_velocities_and_accelerations_are_the_derivatives(model, walk):
 
 def test_accelerations_bounded(model, walk):
     """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s²; leg joints
-    below 600 rad/s² (the swing join just before heel strike still reaches ~540 rad/s² at the
-    knee; the physiological goal of ~150 rad/s² is the xfail below)."""
+    below 600 rad/s² (a guard against spikes: the swing join just before heel strike reaches
+    442 rad/s² at the knee; the physiological goal of ~150 rad/s² is the xfail below)."""
     _, _, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
     names = model.coordinates
@@ -127,8 +127,8 @@ def test_accelerations_bounded(model, walk):
     assert qdd[:, legs].max() < 600.0
 
 
-@pytest.mark.xfail(reason="the swing joins just before heel strike (knee 544, ankle 287) and "
-                          "after toe off (hip 243) exceed it (see the module docstring)",
+@pytest.mark.xfail(reason="the swing joins just before heel strike (knee 442, ankle 339 "
+                          "rad/s²) and after toe off (hip 175) exceed it (see the module docstring)",
                    strict=True)
 def test_accelerations_physiological(model, walk):
     _, _, states = walk
