@@ -130,6 +130,25 @@ def nice_helpers(procs, nice: int) -> str:
     return f"autogroup nice {nice} for {', '.join(done)}"
 
 
+def realtime(procs, priority: int, nodes=("decomposition",)) -> str:
+    """Experiment: every thread of these nodes under SCHED_FIFO (as ``chrt -a -f -p``; needs
+    CAP_SYS_NICE): the decomposition at ``priority``, the replay one above, the logger one below.
+    The kernel's RT throttling still leaves other processes 5 % of each CPU."""
+    offset = {"replay": 1, "decomposition": 0, "logger": -1}
+    done = []
+    for k in nodes:
+        pid = procs[k].pid
+        tids = sorted(int(t) for t in os.listdir(f"/proc/{pid}/task"))
+        prio = max(1, min(99, priority + offset[k]))
+        try:
+            for t in tids:
+                os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(prio))
+        except OSError as e:
+            return f"SCHED_FIFO not set: {e}"
+        done.append(f"{k} {prio} ({len(tids)} threads)")
+    return "SCHED_FIFO: " + ", ".join(done)
+
+
 def wait_log(p, text, timeout=120.0):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
@@ -347,7 +366,8 @@ def _counts_from_logs(log_dir: Path) -> dict:
 def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" / "soak",
         rrd: bool = False, domain_id: int | None = None, quiet: bool = False,
         profile: tuple = (), fastdds_profile: str | None = None, pin: str | None = None,
-        nice: int = 0, logger_compression: str = "") -> dict:
+        nice: int = 0, logger_compression: str = "", rt_priority: int = 0,
+        rt_nodes=("decomposition",)) -> dict:
     from gait_support.rosenv import child_environment
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -387,6 +407,8 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
         say("soak: pinned: " + pin_threads(procs, pin))
     if nice:
         say("soak: " + nice_helpers(procs, nice))
+    if rt_priority:
+        say("soak: " + realtime(procs, rt_priority, rt_nodes))
     sampler = Sampler(procs)
     t0 = time.monotonic()
     load0 = os.getloadavg()
@@ -418,6 +440,8 @@ def run(duration: float, rate_hz: float = 1000.0, out_dir: Path = ROOT / "out" /
         codes["logger"] = stop(procs["logger"], timeout=60)
     busy = sum(cpu1) - sum(cpu0)
     res = {"duration_s": duration, "rate_hz": rate_hz, "source": src, "exit_codes": codes,
+           "realtime_priority": rt_priority, "realtime_nodes": list(rt_nodes) if rt_priority
+           else [],
            "domain_id": int(env["ROS_DOMAIN_ID"]),
            "fastdds_profile": env["FASTDDS_DEFAULT_PROFILES_FILE"],
            "nodes": sampler.report(t0), "cpus": psutil.cpu_count(),
@@ -494,6 +518,13 @@ def main(argv=None) -> int:
                    "on one CPU, the rest on the other) or helpers (only the rest on one CPU)")
     a.add_argument("--nice", type=int, default=0,
                    help="experiment: this autogroup nice value for the replay and the logger")
+    a.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                   help="experiment: the decomposition node's threads under SCHED_FIFO at this "
+                   "priority (1-99; needs CAP_SYS_NICE)")
+    a.add_argument("--realtime-nodes", nargs="+", default=["decomposition"],
+                   choices=("replay", "decomposition", "logger"),
+                   help="with --realtime: these nodes (the replay one priority above, the logger "
+                   "one below)")
     a.add_argument("--logger-compression", default="", choices=("", "zstd", "lz4", "none"),
                    help="the logger's chunk compression (default: the logger's own, zstd)")
     a.add_argument("--fastdds-profile", default=None,
@@ -501,7 +532,8 @@ def main(argv=None) -> int:
     args = a.parse_args(argv)
     r = run(args.duration, args.rate_hz, Path(args.out), rrd=args.rrd, domain_id=args.domain_id,
             profile=tuple(args.profile), fastdds_profile=args.fastdds_profile, pin=args.pin,
-            nice=args.nice, logger_compression=args.logger_compression)
+            nice=args.nice, logger_compression=args.logger_compression,
+            rt_priority=args.realtime, rt_nodes=tuple(args.realtime_nodes))
     print_report(r)
     Path(args.json or Path(args.out) / "soak.json").write_text(json.dumps(r, indent=2))
     return 0 if r["ok"] else 1
