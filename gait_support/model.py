@@ -10,6 +10,7 @@ DOFs, composed), so q̇ is dq/dt for every coordinate.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -102,6 +103,10 @@ class Ligament:
 # a ligament torque above this (N·m; ligaments give at most some hundreds) means a pose far
 # beyond the ligament's limit (a corrupt or unwrapped angle): refused, not decomposed
 MAX_LIGAMENT_TORQUE = 1e6
+# far past a limit the exponential overflows to inf, which the check refuses: quietly
+for _w in ("overflow encountered in exp", "invalid value encountered in matmul",
+           "overflow encountered in matmul"):
+    warnings.filterwarnings("ignore", _w, RuntimeWarning, __name__)
 
 
 class LigamentTorques:
@@ -128,25 +133,34 @@ class LigamentTorques:
         if not len(self.idx):
             return np.zeros(self.n)
         # both exponentials in one call: exp(−b_lower(q − lower)) and exp(b_upper(q − upper))
-        # (exponents capped at 60: far past any limit the torque is refused below, not overflowed)
-        e = np.exp(np.minimum(self._rate * (q[self._idx2] - self._at), 60.0))
+        e = np.exp(self._rate * (q[self._idx2] - self._at))
         t = e @ self._k - self._c * qd
-        if not t @ t <= MAX_LIGAMENT_TORQUE ** 2:
+        if not t @ t <= MAX_LIGAMENT_TORQUE ** 2:  # (an overflow of exp makes it inf or NaN)
             self._refuse(q, qd, t)
         return t
 
     def _refuse(self, q, qd, t):
-        """A torque that is not physical: a pose far beyond a ligament's limit, or a speed far
-        beyond any joint's (its damping)."""
+        """A torque that is not physical: a pose far beyond a ligament's limit (its exponential
+        law; it may overflow), or a speed far beyond any joint's (its damping)."""
         from .state import StateError
-        j = int(np.argmax(np.where(np.isfinite(t), np.abs(t), np.inf)))
-        k = int(np.nonzero(self.idx == j)[0][0])
-        lo, hi = self.par[k, 0], self.par[k, 1]
-        what = (f"q: coordinate {self.names[j]} = {q[j]:.4g} rad is "
-                f"{(q[j] - hi if q[j] > hi else lo - q[j]):.3g} rad beyond its ligament limits "
-                f"[{lo:.3g}, {hi:.3g}]" if not lo <= q[j] <= hi
-                else f"qd: coordinate {self.names[j]} moves at {qd[j]:.4g} rad/s")
-        raise StateError(f"{what}: the ligament torque ({t[j]:.3g} N·m) is not physical (above "
+        with np.errstate(over="ignore", invalid="ignore"):
+            arg = self._rate * (q[self._idx2] - self._at)
+            elastic = np.exp(arg) * self._k[np.arange(len(arg)), self._idx2]  # signed, N·m
+        i = int(np.argmax(np.where(np.isnan(elastic), np.inf, np.abs(elastic))))
+        if abs(elastic[i]) > MAX_LIGAMENT_TORQUE or not np.isfinite(elastic[i]):
+            j = int(self._idx2[i])
+            k = i % len(self.idx)
+            lo, hi = self.par[k, 0], self.par[k, 1]
+            past = q[j] - hi if q[j] > hi else lo - q[j]
+            size = f"{elastic[i]:.3g} N·m" if np.isfinite(elastic[i]) else "overflowing"
+            raise StateError(f"q: coordinate {self.names[j]} = {q[j]:.4g} rad is {past:.3g} rad "
+                             f"beyond its ligament limits [{lo:.3g}, {hi:.3g}]: the ligament "
+                             f"torque ({size}) is not physical (above "
+                             f"{MAX_LIGAMENT_TORQUE:.0e} N·m)")
+        d = self._c * qd
+        j = int(np.argmax(np.abs(d)))
+        raise StateError(f"qd: coordinate {self.names[j]} moves at {qd[j]:.4g} rad/s: the ligament "
+                         f"torque ({-d[j]:.3g} N·m) is not physical (above "
                          f"{MAX_LIGAMENT_TORQUE:.0e} N·m)")
 
 
