@@ -685,8 +685,9 @@ class _StateTemplate:
         return not x.any()
 
     def decode(self, data) -> GaitState | None:
-        """The state, or None when its numbers would not pass GaitState.validate (the full
-        decoder then says why)."""
+        """The state, or None when a number is NaN or inf (body_weight may be NaN: unknown) or
+        the body weight is negative (the full decoder then says why); what else validate refuses
+        (a value beyond ±MAX_ABS) it refuses when the state is used."""
         v = np.frombuffer(data, "<f8", count=self.n_f64, offset=4).take(self.gather)
         t, bw = v[:2].tolist()
         if not math.isfinite(v @ v):  # (finite unless a value is NaN or inf, or it overflows)
