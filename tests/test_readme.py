@@ -13,6 +13,7 @@ import pytest
 from gait_support import bag
 from gait_support.decomposition import Decomposer
 from gait_support.model import load_model
+from graph_helpers import Graph
 
 ROOT = Path(__file__).resolve().parent.parent
 WALK = ROOT / "bags" / "normal_walk.mcap"
@@ -75,8 +76,6 @@ def test_the_mcap_example(tmp_path, soleus):
 
 @pytest.mark.ros
 def test_the_rclpy_example_against_a_running_graph(child_env, tmp_path, soleus):
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from graph_helpers import Graph
     g = Graph(child_env, tmp_path / "logs")
     sub = None
     try:
