@@ -381,18 +381,22 @@ def _serial(input_path, output_path, options, csv_path, on_reject, on_frames) ->
     return stats
 
 
+class WorkerDied(RuntimeError):
+    """A worker process of the parallel run ended without returning its block."""
+
+
 # -- worker side ---------------------------------------------------------------------------------
 _WORKER: dict = {}
 
 
 def _worker_init(options: Options, path: str, with_csv: bool, output: str):
     import signal
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the pool
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the workers
     _WORKER.clear()
     _WORKER["output"] = output
     try:
         _worker_setup(options, path, with_csv)
-    except Exception as e:  # noqa: BLE001  a failing initializer would be restarted forever
+    except Exception as e:  # noqa: BLE001  raised by the first block, with its message
         _WORKER["error"] = e
 
 
@@ -482,13 +486,13 @@ def _work_block(first: int, warm: tuple | None, raws: list, times: list, schema:
 
 # -- parent side ---------------------------------------------------------------------------------
 class _InProcess:
-    """The pool's two calls, run here (a bag of one block)."""
+    """The executor's one call, run here (a bag of one block)."""
 
     class _Done:
         def __init__(self, value):
             self.value = value
 
-        def get(self):
+        def result(self):
             return self.value
 
     def __init__(self, init):
@@ -496,16 +500,18 @@ class _InProcess:
         _WORKER["output"] = init[3]
         _worker_setup(*init[:3])
 
-    def apply_async(self, fn, args):
+    def submit(self, fn, *args):
         return self._Done(fn(*args))
 
-    def apply(self, fn, args):
-        return fn(*args)
+    def shutdown(self, wait=True, cancel_futures=False):
+        pass
 
 
 def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
               on_frames) -> BatchStats:
     import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     from . import bag
     from .messages import layout_to_fields
@@ -515,7 +521,7 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
 
     stats = BatchStats()
     get_model(options.model, options.actuators)  # errors before the workers; forked, they share it
-    pool = reader = None
+    runner = reader = None
     # opened in the serial run's order (the same files when the input cannot be read)
     out = bag.BagWriter(output_path)
     csvw = None
@@ -542,10 +548,16 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
 
         def finish(item):
             idx, raws, times, schema, ar = item
-            res = ar.get()
+            try:
+                res = ar.result()
+            except BrokenProcessPool:
+                raise WorkerDied(f"{input_path}: a worker process died (killed, or out of "
+                                 f"memory?) in the block from state {idx}; the output holds "
+                                 f"the {stats.frames} frames before it") from None
             if idx and not res["entry"].same(state["carry"]):
                 # the block did not start where the previous one ended: redo it from there
-                res = runner.apply(_work_block, (idx, None, raws, times, schema, state["carry"]))
+                res = runner.submit(_work_block, idx, None, raws, times, schema,
+                                    state["carry"]).result()
                 stats.redone += 1
             state["carry"] = res["exit"]
             layouts = res["layouts"]
@@ -593,14 +605,18 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
         if len(head) == 1:  # one block: in this process (no worker start-up for a short bag)
             runner = _InProcess(init)
         else:
+            # not multiprocessing.Pool: its terminate() can kill a worker that holds the result
+            # queue's lock and then wait for that lock forever; the executor is shut down by
+            # letting the running blocks finish, and a worker that dies breaks it with an error
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("fork" if "fork" in methods else "spawn")
-            runner = pool = ctx.Pool(n, _worker_init, init)
+            runner = ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_init,
+                                         initargs=init)
         prev = None
         for idx, raws, times, schema in itertools.chain(head, it):
             warm = None if prev is None else (prev[0][-WARMUP:], prev[1][-WARMUP:], prev[2])
             carry = Carry() if idx == 0 else None
-            ar = runner.apply_async(_work_block, (idx, warm, raws, times, schema, carry))
+            ar = runner.submit(_work_block, idx, warm, raws, times, schema, carry)
             pending.append((idx, raws, times, schema, ar))
             prev = (raws, times, schema)
             while len(pending) > 2 * n:
@@ -609,15 +625,10 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
             finish(pending.popleft())
         if read_error:
             raise read_error[0]
-        if pool is not None:
-            pool.close()
-            pool.join()
-            pool = None
         return stats
     finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
+        if runner is not None:  # the blocks not started are dropped, the running ones finish
+            runner.shutdown(wait=True, cancel_futures=True)
         if reader is not None:
             reader.close()
         out.close()

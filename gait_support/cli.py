@@ -56,7 +56,7 @@ def cmd_decompose(a) -> int:
                             "parallel (--workers)")
         return multi.cmd_decompose_many(a)
     a.input = a.input[0]
-    from .batch import Options, decompose_bag
+    from .batch import Options, WorkerDied, decompose_bag
 
     if processes < 0:
         raise UserError(f"--processes {processes}: must be 0 (one per core) or more")
@@ -71,6 +71,9 @@ def cmd_decompose(a) -> int:
     try:
         stats = decompose_bag(a.input, a.output, opts, csv_path=a.csv, processes=processes,
                               on_reject=rejected, on_frames=prog.step)
+    except WorkerDied as e:
+        print(f"gait-support decompose: {e}", file=sys.stderr)
+        return 1
     finally:
         prog.done()
     fps = stats.frames / stats.seconds if stats.seconds else float("nan")

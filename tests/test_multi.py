@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -633,6 +634,33 @@ def test_a_bag_that_cannot_be_read_further_stops_both_runs_at_the_same_frame(tmp
             decompose_bag(tmp_path / "missing.mcap", tmp_path / f"m{p}" / "o.mcap", Options(),
                           processes=p)
     assert (tmp_path / "m1" / "o.mcap").read_bytes() == (tmp_path / "m2" / "o.mcap").read_bytes()
+
+
+def test_a_worker_that_dies_stops_the_parallel_run_with_an_error_not_a_hang(tmp_path,
+                                                                         monkeypatch):
+    """A worker killed mid-run (SIGKILL, as the OOM killer does) ends the run with an error that
+    names the input and the block; the output is a readable bag of the frames before that block.
+    (multiprocessing.Pool waited for the lost block forever.)"""
+    import signal
+    from gait_support import batch
+    from gait_support.batch import Options, WorkerDied, decompose_bag
+    states = _stamped(_walk_states()[:40])
+    src = tmp_path / "w.mcap"
+    bag.write_states(src, states)
+    parent, real = os.getpid(), batch._decoded_states
+
+    def dying(raws, times, schema):
+        if os.getpid() != parent and times[0] == states[20].stamp_ns:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real(raws, times, schema)
+    monkeypatch.setattr(batch, "_decoded_states", dying)
+    died = r"w\.mcap: a worker process died .* from state \d+;"
+    with pytest.raises(WorkerDied, match=died) as e:
+        decompose_bag(src, tmp_path / "o.mcap", Options(), processes=2, block=5)
+    at = int(re.search(r"from state (\d+);", str(e.value)).group(1))
+    assert at <= 20 and at % 5 == 0
+    got = [f for f in bag.read_support(tmp_path / "o.mcap")]
+    assert len(got) == at and f"the {at} frames before it" in str(e.value)
 
 
 def test_the_summary_keeps_only_the_frames_its_peaks_need():
