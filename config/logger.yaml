@@ -11,6 +11,8 @@
     flush_interval: 1.0          # s: a chunk is closed at least this often, even when idle
     rerun_flush_timeout: 2.0     # s to wait for a Rerun viewer at shutdown
     drain_max: 50                # messages taken from each queue at a time (per wake-up)
+    split_duration: 0.0          # s per file (0: one file); either split set: OUTPUT_0.mcap, _1, ...
+    split_size: 0                # bytes per file (0: no limit); each file complete, layout first
     stop_after: 0                # exit once this many states and frames are in (rejected ones count)
     # Rerun (rrd / rerun_connect): 3D view and plot rates
     model: "default"             # skeleton of the 3D view ('default' or an .osim; as the decomposition)

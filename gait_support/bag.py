@@ -263,6 +263,11 @@ class BagWriter:
     def message_count(self) -> int:
         return self._count
 
+    @property
+    def size(self) -> int:
+        """Bytes handed to the file so far (whole chunks; the chunk in progress is not counted)."""
+        return self._stream.tell()
+
     def rosbag2_metadata(self) -> dict:
         """The bag's rosbag2 metadata (what serialized_metadata holds), as a dict."""
         start = self._t_min or 0
@@ -305,6 +310,107 @@ class BagWriter:
             self._stream.close()
 
     def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def split_path(path, index: int) -> Path:
+    """The ``index``-th file of a split recording: ``out/support.mcap`` → ``out/support_3.mcap``
+    (rosbag2's ``<name>_<index>`` naming)."""
+    p = Path(path)
+    return p.with_name(f"{p.stem}_{int(index)}{p.suffix or '.mcap'}")
+
+
+def split_paths(path) -> list[Path]:
+    """The files of a split recording written for ``path``, in order (none: an empty list)."""
+    p = Path(path)
+    found = []
+    for f in p.parent.glob(f"{p.stem}_*{p.suffix or '.mcap'}"):
+        k = f.name[len(p.stem) + 1:len(f.name) - len(f.suffix)]
+        if k.isdigit() and f == split_path(p, int(k)):
+            found.append((int(k), f))
+    return [f for _, f in sorted(found)]
+
+
+class SplitBagWriter:
+    """A recording in several bags: ``split_path(path, 0)``, ``_1``, … A new file is started before
+    the first message at ``split_duration_s`` or more of log time after the file's first, or once
+    the file holds ``split_size`` bytes of whole chunks (the chunk in progress and the summary come
+    on top; 0: no limit of that kind); each file is closed (summary, index, rosbag2
+    metadata) when the next one starts, so each is a complete bag on its own and the writer's
+    memory (the index of one file) does not grow with the recording. The last message received on
+    each of the ``sticky`` topics (a latched topic such as the support layout, without which the
+    file's support messages cannot be read) is written again at the start of every new file.
+
+    It has BagWriter's ``add_topic``, ``write``, ``flush``, ``message_count``, ``close``."""
+
+    def __init__(self, path, split_duration_s: float = 0.0, split_size: int = 0,
+                 sticky: Iterable[str] = (T.LAYOUT,), **writer_args):
+        if split_duration_s < 0 or split_size < 0:
+            raise ValueError("split_duration_s and split_size must be 0 (no limit) or more")
+        self.path = Path(path)
+        self._split_ns = int(split_duration_s * 1e9)
+        self._split_size = int(split_size)
+        self._args = writer_args
+        self._sticky = {t: None for t in sticky}
+        self._topics: list[tuple] = []
+        self.paths: list[Path] = []
+        self._count = 0
+        self._t0: int | None = None
+        self._open()
+
+    def _open(self) -> None:
+        self.writer = BagWriter(split_path(self.path, len(self.paths)), **self._args)
+        self.paths.append(self.writer.path)
+        for args in self._topics:
+            self.writer.add_topic(*args)
+        self._t0 = None
+
+    def add_topic(self, topic: str, msgtype: str | None = None, qos: dict | None = None) -> None:
+        self.writer.add_topic(topic, msgtype, qos)
+        self._topics.append((topic, msgtype, qos))
+
+    def _full(self, log_time_ns: int) -> bool:
+        w = self.writer
+        if not w.message_count:
+            return False
+        return ((self._split_ns and log_time_ns - self._t0 >= self._split_ns)
+                or (self._split_size and w.size >= self._split_size))
+
+    def write(self, topic: str, data, log_time_ns: int | None = None,
+              publish_time_ns: int | None = None, sequence: int = 0) -> None:
+        if log_time_ns is None:
+            log_time_ns = time.time_ns()
+        if self._full(log_time_ns):
+            self.writer.close()
+            self._open()
+            for t, kept in self._sticky.items():  # again at the new file's start
+                if kept is not None and t != topic:
+                    self.writer.write(t, kept[0], log_time_ns, kept[1], kept[2])
+        if self._t0 is None:
+            self._t0 = log_time_ns
+        if topic in self._sticky:
+            if not isinstance(data, (bytes, bytearray, memoryview)):
+                data = self.writer.encode(topic, data)
+            self._sticky[topic] = (bytes(data), log_time_ns if publish_time_ns is None
+                                   else publish_time_ns, sequence)
+        self.writer.write(topic, data, log_time_ns, publish_time_ns, sequence)
+        self._count += 1
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    @property
+    def message_count(self) -> int:
+        """Messages received (the sticky messages written again not counted)."""
+        return self._count
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def __enter__(self) -> "SplitBagWriter":
         return self
 
     def __exit__(self, *exc) -> None:

@@ -196,6 +196,54 @@ def test_writer_errors(tmp_path):
     assert [(t, m.data, ts) for t, m, ts in msgs] == [("/other", "hello", 5)]
 
 
+def test_a_split_recording_is_complete_bags_each_readable_alone(tmp_path, stream):
+    """split_duration: a new file at the first message a span after the file's first; each file
+    is a complete bag whose support frames read alone (the layout is written again at its start);
+    together they hold every message once, in order. split_size: files of at least that size."""
+    lay, states, results = stream
+    dt = states[1].stamp_ns - states[0].stamp_ns
+    out = tmp_path / "rec.mcap"
+    with bag.SplitBagWriter(out, split_duration_s=40 * dt / 1e9, chunk_size=8 * 1024) as w:
+        for t in (T.STATE, T.LAYOUT, T.SUPPORT):
+            w.add_topic(t)
+        t0 = states[0].stamp_ns
+        w.write(T.LAYOUT, M.layout_to_fields(lay, t0), t0, t0)
+        for st, res in zip(states, results):
+            w.write(T.STATE, M.state_to_fields(st), st.stamp_ns, st.stamp_ns)
+            w.write(T.SUPPORT, M.contributions_to_fields(res), st.stamp_ns, st.stamp_ns)
+    files = bag.split_paths(out)
+    assert files == w.paths == [tmp_path / f"rec_{k}.mcap" for k in range(-(-N // 40))]
+    assert not out.exists() and w.message_count == 1 + 2 * N
+    states_back, support_back = [], []
+    for k, f in enumerate(files):
+        with bag.BagReader(f) as r:
+            msgs = list(r.raw_messages())
+            assert r.report.complete and not r.report.problems, r.report
+            meta = r.rosbag2_metadata()
+        assert msgs[0].topic == T.LAYOUT  # first in every file
+        st = list(bag.read_states(f))
+        assert len(st) == (40 if k < len(files) - 1 else N - 40 * k)
+        assert st[0].stamp_ns == states[40 * k].stamp_ns
+        got = list(bag.read_support(f))
+        assert len(got) == len(st)  # readable alone
+        states_back += st
+        support_back += got
+        assert meta["message_count"] == len(msgs) and meta["relative_file_paths"] == [f.name]
+    check_stream_values(states_back, support_back, stream)
+    # by size
+    out2 = tmp_path / "size.mcap"
+    with bag.SplitBagWriter(out2, split_size=48 * 1024, chunk_size=8 * 1024) as w2:
+        w2.write(T.LAYOUT, M.layout_to_fields(lay, t0), t0)
+        for st, res in zip(states, results):
+            w2.write(T.STATE, M.state_to_fields(st), st.stamp_ns)
+            w2.write(T.SUPPORT, M.contributions_to_fields(res), st.stamp_ns)
+    sizes = [f.stat().st_size for f in bag.split_paths(out2)]
+    assert len(sizes) >= 3 and min(sizes[:-1]) >= 48 * 1024, sizes
+    assert sum(len(list(bag.read_support(f))) for f in bag.split_paths(out2)) == N
+    with pytest.raises(ValueError, match="split_duration_s and split_size"):
+        bag.SplitBagWriter(tmp_path / "bad.mcap", split_duration_s=-1)
+
+
 # ---- (c) other readers -------------------------------------------------------------------------
 def test_pymcap_cli_doctor_and_info(bag_path):
     doc = subprocess.run([str(VENV_BIN / "pymcap-cli"), "doctor", str(bag_path)],

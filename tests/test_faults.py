@@ -169,6 +169,45 @@ def test_logger_stopped_by_signal_writes_a_complete_indexed_file(graph, walk, tm
         assert r.returncode == 0, r.stdout + r.stderr
 
 
+def test_logger_splitting_its_recording_leaves_complete_files_that_read_alone(graph, walk,
+                                                                             tmp_path):
+    """split_duration 0.5 s on a live graph: out_0.mcap, out_1.mcap, … each a complete bag that
+    starts with the layout (its support frames read alone); together every state once, in order,
+    and a support frame for each (but the last few in flight at the stop)."""
+    out = tmp_path / "split.mcap"
+    start_logger(graph, out, split_duration=0.5)
+    start_decomposition(graph)
+    graph.start("replay", bag=str(walk), rate=2.0, loop=True, wait_for_subscribers=2,
+                wait_for_support_subscribers=1)
+    assert graph.wait_log("replay", "states,"), graph.log("replay")
+    time.sleep(2.5)
+    assert graph.stop("logger", signal.SIGINT) == 0
+    files = bag.split_paths(out)
+    assert len(files) >= 4 and not out.exists(), files
+    state_logs, n_support = [], 0
+    for k, f in enumerate(files):
+        _, supports, _, report = read(f)
+        assert report.complete and not report.problems, (f, report)
+        with bag.BagReader(f) as r:
+            msgs = list(r.raw_messages())
+        times = [m.log_time_ns for m in msgs]
+        # the layout before any support frame (once it has come, written again first in a file)
+        topics = [m.topic for m in msgs]
+        if T.SUPPORT in topics:
+            assert T.LAYOUT in topics[:topics.index(T.SUPPORT)], f
+        assert k < 2 or topics[0] == T.LAYOUT, f
+        # 0.5 s from the file's first message (log times are reception times: the topics' can
+        # be a few ms out of order)
+        assert (max(times) - min(times)) / 1e9 < 0.55, f
+        assert len(list(bag.read_support(f))) == len(supports)  # readable alone
+        state_logs += [m.log_time_ns for m in msgs if m.topic == T.STATE]
+        n_support += len(supports)
+    # every state once, in order, across the files; a support frame for each (but those in
+    # flight at the stop)
+    assert len(state_logs) > 400 and state_logs == sorted(set(state_logs))
+    assert abs(n_support - len(state_logs)) <= 20
+
+
 def test_replay_and_decomposition_restarted_in_any_order_reconnect(graph, walk, tmp_path):
     out = tmp_path / "restarts.mcap"
     # 1. the replay first, publishing to nobody; then the logger and the decomposition

@@ -14,7 +14,11 @@ rejected or missed as its status reports them; 0: run until a signal), model ('d
 .osim: the skeleton of the Rerun 3D view), rerun_state_rate (Hz of wall time at most for the 3D
 view: only those states are decoded; 0: no 3D), rerun_plot_rate (Hz of trial time kept in the Rerun
 plots; 0: every frame), rerun_flush_timeout (s to wait at shutdown for the Rerun sinks; a viewer
-that is not reachable then loses what it has not got, the .rrd file and the MCAP are complete).
+that is not reachable then loses what it has not got, the .rrd file and the MCAP are complete),
+split_duration and split_size (s of log time / bytes per file, 0: no limit; either one set: the
+recording goes to OUTPUT_0.mcap, OUTPUT_1.mcap, … — rosbag2's naming —, each a complete bag that
+starts with the current layout; for long live sessions, as the writer's index stays in memory until
+its file is closed).
 
 On SIGINT/SIGTERM the MCAP gets its summary and index and the .rrd is flushed.
 
@@ -61,12 +65,19 @@ def _node_class():
             flush_s = float(p("flush_interval", 1.0).value)
             # zstd (default) or lz4: lz4 costs this process far less CPU per chunk (bigger file)
             compression = str(p("compression", "zstd").value)
+            # long recordings: a new file every split_duration s / split_size bytes (0: one file)
+            split_s = float(p("split_duration", 0.0).value)
+            split_b = int(p("split_size", 0).value)
+            args = dict(chunk_size=chunk, max_chunk_duration_s=flush_s if flush_s > 0 else None,
+                        compression=compression)
             try:
-                self.writer = bag.BagWriter(self.output, chunk_size=chunk,
-                                            max_chunk_duration_s=flush_s if flush_s > 0 else None,
-                                            compression=compression)
+                if split_s or split_b:
+                    self.writer = bag.SplitBagWriter(self.output, split_s, split_b, **args)
+                else:
+                    self.writer = bag.BagWriter(self.output, **args)
             except ValueError as e:
-                raise SystemExit(f"logger: parameter compression: {e}") from None
+                raise SystemExit(f"logger: parameter compression / split_duration / split_size: "
+                                 f"{e}") from None
             self._flushed_count = 0
             if flush_s > 0:  # also when no message comes: the last chunk must not stay open
                 self.create_timer(min(flush_s, 0.25), self._flush_idle)
@@ -244,8 +255,10 @@ def _node_class():
 
         def on_shutdown(self):
             self.writer.close()
+            files = getattr(self.writer, "paths", None)
+            where = f"{len(files)} files {files[0]} … {files[-1].name}" if files else self.output
             self.get_logger().info(
-                f"{self.output}: " + ", ".join(f"{t} {n}" for t, n in self.counts.items()))
+                f"{where}: " + ", ".join(f"{t} {n}" for t, n in self.counts.items()))
             if self.rerun is not None:
                 try:
                     self.rerun.flush()
