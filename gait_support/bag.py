@@ -25,6 +25,7 @@ schema or the data is something it does not handle, e.g. big-endian CDR), the re
 """
 from __future__ import annotations
 
+import glob
 import io
 import logging
 import math
@@ -327,7 +328,7 @@ def split_paths(path) -> list[Path]:
     """The files of a split recording written for ``path``, in order (none: an empty list)."""
     p = Path(path)
     found = []
-    for f in p.parent.glob(f"{p.stem}_*{p.suffix or '.mcap'}"):
+    for f in p.parent.glob(f"{glob.escape(p.stem)}_*{glob.escape(p.suffix or '.mcap')}"):
         k = f.name[len(p.stem) + 1:len(f.name) - len(f.suffix)]
         if k.isdigit() and f == split_path(p, int(k)):
             found.append((int(k), f))
