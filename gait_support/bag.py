@@ -462,7 +462,10 @@ class BagReader:
         try:
             self._f = open(self.path, "rb")
         except FileNotFoundError:
-            raise BagError(f"{self.path}: no such file") from None
+            split = split_paths(self.path)
+            hint = (f" (a split recording: {split[0].name} … {split[-1].name}, {len(split)} "
+                    f"files, each a bag of its own)" if split else "")
+            raise BagError(f"{self.path}: no such file{hint}") from None
         except IsADirectoryError:
             raise BagError(f"{self.path}: is a directory, not an MCAP file") from None
         except OSError as e:

@@ -240,6 +240,9 @@ def test_a_split_recording_is_complete_bags_each_readable_alone(tmp_path, stream
     sizes = [f.stat().st_size for f in bag.split_paths(out2)]
     assert len(sizes) >= 3 and min(sizes[:-1]) >= 48 * 1024, sizes
     assert sum(len(list(bag.read_support(f))) for f in bag.split_paths(out2)) == N
+    with pytest.raises(bag.BagError, match=r"rec.mcap: no such file \(a split recording: "
+                       r"rec_0.mcap … rec_7.mcap, 8 files"):
+        bag.BagReader(out)
     with pytest.raises(ValueError, match="split_duration_s and split_size"):
         bag.SplitBagWriter(tmp_path / "bad.mcap", split_duration_s=-1)
 
