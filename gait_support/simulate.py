@@ -235,6 +235,31 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   GMEDP holding the pelvis against the swing join rather than supporting the body, i.e. the
   earlier "straighter knee → GMED beats VAS" rested on the unphysiological join (not proven: a
   reading of the two time courses).
+* *Physiological swing joins (issue 9; ``swing_join="spline"``, off by default, bundled walk
+  unchanged; ``benchmarks/swing_sweep.py`` runs one variant).* Per swing leg, a quintic B-spline
+  (40 intervals) meets the stance solution's value, velocity and acceleration at toe off and at the
+  next heel strike exactly and minimizes ∫ q⃛² + w ∫ (q − target)² (w = (2π·3.5 Hz)⁶; target: the
+  normative curve + knee lift + the stance value offsets joined by a quintic step), with the swing
+  foot's five points held ≥ 0.2 mm above the ground (linearized QP, LDP/NNLS; 2–3 constraints
+  active). Tried first: ∫ q̈² (order 2: q̈ leaves its end value within the first interval, knee
+  −310 rad/s² 5 ms after toe off), the bare normative target (the toe 3 cm into the ground in
+  mid-swing: the crouched pelvis is 2–3 cm low for a normative swing leg). Swing |q̈| max hip /
+  knee / ankle: bundled 175 / 442 / 339 rad/s² → 119 / 185 / 108 (25°); with the heel points 2 cm
+  back and ``min_knee_flexion`` 15 / 10 / 8 / 5°: offset join 200–228 / 397–479 / 387–400, spline
+  127–136 / 202–221 / 119–123; peak swing knee 65–69° (75° at 25°). It does what it was for — the
+  hip flexion reserve falls from 130–140 to 45–49 N m, pelvis residual RMS from 0.72–0.84 to
+  0.33–0.39 % BW, and the contralateral share from 12 / 15 / 16 / 18 % to 10 / 11 / 11 / 12 %
+  (GMEDA_l no longer pulls at t ≈ 0.29 s) — but mid-stance is then *not* met at any knee floor:
+  GMED 0.25 / 0.28 / 0.30 / 0.31 against VAS 0.43 / 0.39 / 0.38 / 0.36 BW (offset join: 0.28 /
+  0.32 / 0.34 / 0.35 against 0.37 / 0.32 / 0.30 / 0.27), so the earlier GMED-over-VAS at a
+  straight knee was the stance hip's GMEDP holding the pelvis against the violent join (the
+  suspicion above, now measured). Gravity before FF stays 0.10–0.11 BW (t = 0.030 s), and the
+  first peak's third group is GMAX only at 10° (HAMS or GMEDA otherwise): 7 / 8 / 7 / 7 of 10
+  (offset join 8 / 9 / 8 / 8); the default heel points: 7 (25°), 6 (15, 10, 8°), 5° out of
+  reach. Cut-offs 3 and 5 Hz (with the heels back, 10° and 5°) trade the same margins: GMED
+  0.24–0.32 < VAS 0.29–0.40 BW, 7–8 of 10, swing knee q̈ 177–310 rad/s². Loaded points stay within
+  2.5–8e-8 m of the ground (bundled 8.8e-9 m: the quintic fit of the grid rings a little at the
+  joins). No variant meets 10 of 10; not kept.
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
@@ -482,6 +507,122 @@ def _swing_correction(s, h, y0, y1, tau_v, tau_a, tau_v1=None, tau_a1=None):
             + _decay(s, tau_a) * 0.5 * s * s * y0[2] + _decay(r, tau_a1) * 0.5 * r * r * y1[2])
 
 
+def _swing_spline(h, ts_q, target, d0, d1, w, n_int=40, order=3, clearance=None, maxit=30,
+                  end_gap=0.01, margin=2e-4, max_step=0.05):
+    """Swing trajectory on s ∈ [0, h] (s: time after toe off) per column of ``target``: the quintic
+    B-spline (``n_int`` uniform intervals) that minimizes ∫ (dᵐq/dsᵐ)² ds + w ∫ (q − target)² ds
+    (m = ``order``; the data term by Gauss–Legendre quadrature at the nodes ``ts_q``, on which
+    ``target`` is sampled, shape (len(ts_q), n)) subject to q, q̇, q̈ = d0 at s = 0 and = d1 at
+    s = h exactly (d0, d1: shape (3, n)); the equality-constrained least squares is solved by its
+    KKT system, per coordinate. w = ω_c^(2m) makes it a low-pass of the target with cut-off ω_c.
+    (Order 2 lets q̈ leave its prescribed end value within the first interval — a jerk spike; 3
+    keeps q̈ continuous in effect.)
+
+    ``clearance(Y)``, if given, takes the trajectory at the nodes (shape (len(ts_q), n)) and returns
+    (z, G): the heights of the swing foot's points at the nodes (shape (len(ts_q), n_pts)) and
+    their gradients (len(ts_q), n_pts, n); the points are then kept at z ≥ ``margin`` at the nodes
+    more than ``end_gap`` s from either end: a QP in the coefficients (the coordinates coupled),
+    the boundary conditions eliminated by a null-space basis and the linearized inequalities
+    solved by least-distance programming (Lawson & Hanson: LSI → LDP → NNLS), relinearized with
+    steps of at most ``max_step`` per coefficient until every node is at z ≥ −1 µm.
+    Returns (BSpline with coefficients (n_basis, n), number of clearance constraints active)."""
+    from scipy.interpolate import BSpline
+    k = 5
+    n = target.shape[1]
+    t = np.concatenate([np.zeros(k), np.linspace(0.0, h, n_int + 1), np.full(k, h)])
+    nb = len(t) - k - 1
+    basis = BSpline(t, np.eye(nb), k)
+    xg, wg = np.polynomial.legendre.leggauss(6)
+    edges = np.linspace(0.0, h, n_int + 1)
+    a, b = edges[:-1, None], edges[1:, None]
+    xs = (0.5 * (b - a) * xg + 0.5 * (a + b)).ravel()
+    ws = (0.5 * (b - a) * wg).ravel()
+    Dm = basis(xs, order)
+    B0 = basis(ts_q)
+    G = Dm.T @ (ws[:, None] * Dm)
+    wq = _swing_quadrature_weights(ts_q, h, n_int)
+    H = G + w * B0.T @ (wq[:, None] * B0)
+    rhs = w * B0.T @ (wq[:, None] * target)
+    C = np.vstack([basis(np.array([0.0, h]), nu) for nu in range(3)])  # q(0), q(h), q̇(0), ...
+    dvec = np.vstack([np.stack([d0[nu], d1[nu]]) for nu in range(3)])
+    nc = len(C)
+    K = np.block([[H, C.T], [C, np.zeros((nc, nc))]])
+    coef = np.linalg.solve(K, np.vstack([rhs, dvec]))[:nb]
+    if clearance is None:
+        return BSpline(t, coef, k), 0
+    # coupled problem: x = vec(coef) (coordinate-major), the boundary conditions per coordinate,
+    # plus the clearance rows
+    Hb = np.kron(np.eye(n), H)
+    Cb = np.kron(np.eye(n), C)
+    rb = rhs.T.ravel()
+    db = dvec.T.ravel()
+    # x = x_p + N y (the boundary conditions), then the QP in y with the linearized clearance
+    # rows by least-distance programming (Lawson & Hanson: LSI → LDP → NNLS); relinearized
+    from scipy.linalg import null_space, solve_triangular
+    from scipy.optimize import nnls
+    x_p = np.linalg.lstsq(Cb, db, rcond=None)[0]
+    N = null_space(Cb)
+    Hn = N.T @ Hb @ N
+    L = np.linalg.cholesky(0.5 * (Hn + Hn.T))
+    rn = N.T @ (rb - Hb @ x_p)
+    y0 = solve_triangular(L.T, solve_triangular(L, rn, lower=True), lower=False)
+    inner = (ts_q > end_gap) & (ts_q < h - end_gap)
+    ii = np.nonzero(inner)[0]
+    x = x_p + N @ y0
+    coef = x.reshape(n, nb).T
+    nact = 0
+    for it in range(maxit):
+        Y = B0 @ coef
+        z, Gz = clearance(Y)
+        if z[ii].min() >= -1e-6 and it > 0:
+            break
+        if z[ii].min() >= margin and it == 0:
+            break
+        rows, rhs_ = [], []
+        for i in ii:
+            for j in range(z.shape[1]):
+                rows.append(np.kron(Gz[i, j], B0[i]))
+                rhs_.append(margin - z[i, j] + Gz[i, j] @ Y[i])
+        A = np.array(rows) @ N
+        bb = np.array(rhs_) - np.array(rows) @ x_p
+        # y = L⁻ᵀ (u + L⁻¹ rn): ½ yᵀHn y − rnᵀy = ½|u|² + const; A y ≥ bb ⇔ G u ≥ hh
+        Gm = solve_triangular(L, A.T, lower=True).T  # A L⁻ᵀ
+        hh = bb - A @ y0
+        E = np.vstack([Gm.T, hh[None, :]])
+        f_ = np.zeros(E.shape[0])
+        f_[-1] = 1.0
+        v, _ = nnls(E, f_, maxiter=50 * E.shape[1])
+        res = E @ v - f_
+        if abs(res[-1]) < 1e-12:
+            break  # infeasible: keep the last solution
+        u = -res[:-1] / res[-1]
+        y = solve_triangular(L.T, u, lower=False) + y0
+        x_new = x_p + N @ y
+        # damped step: the linearization of the heights holds only near the current trajectory
+        dx = x_new - x
+        alpha = min(1.0, max_step / max(np.abs(dx).max(), 1e-300))
+        x = x + alpha * dx
+        coef = x.reshape(n, nb).T
+        nact = int(np.sum(v > 0))
+    return BSpline(t, coef, k), nact
+
+
+def _swing_quadrature_weights(ts_q, h, n_int):
+    """Weights of the data term's nodes (``swing_spline_nodes``: 6 Gauss–Legendre points on each
+    of the n_int intervals)."""
+    xg, wg = np.polynomial.legendre.leggauss(6)
+    edges = np.linspace(0.0, h, n_int + 1)
+    return np.tile(wg, n_int) * np.repeat(0.5 * np.diff(edges), len(wg))
+
+
+def swing_spline_nodes(h, n_int=40):
+    """The data term's nodes on [0, h]: 6 Gauss–Legendre points on each of n_int intervals."""
+    xg, _ = np.polynomial.legendre.leggauss(6)
+    edges = np.linspace(0.0, h, n_int + 1)
+    a, b = edges[:-1, None], edges[1:, None]
+    return (0.5 * (b - a) * xg + 0.5 * (a + b)).ravel()
+
+
 # --------------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------------
@@ -529,6 +670,19 @@ class WalkParameters:
     swing_tau_a: float = 0.10  # of the cycle: the stance acceleration offset decays after toe off
     swing_tau_v_hs: float = 0.08  # of the cycle: the same before heel strike
     swing_tau_a_hs: float = 0.04
+    # swing-leg trajectory: "offset" (the bundled walk: the normative curve plus the offset of
+    # :func:`_swing_correction`) or "spline" (experiment, issue 9, see the module docstring: the
+    # quintic B-spline of :func:`_swing_spline` that meets the stance solution's value, velocity
+    # and acceleration at toe off and heel strike exactly (C²) and otherwise minimizes
+    # ∫ (dᵐq/dtᵐ)² + w ∫ (q − target)², m = swing_order, w = (2π·swing_cutoff)^(2m); target: the
+    # normative curve plus the knee lift plus the stance value offsets joined by a quintic step
+    # (swing_value_offset); the swing foot's points kept above the ground (swing_clearance))
+    swing_join: str = "offset"
+    swing_cutoff: float = 3.5  # Hz (swing_join "spline")
+    swing_intervals: int = 40  # B-spline intervals over the swing (swing_join "spline")
+    swing_order: int = 3  # the penalized derivative (2: acceleration, 3: jerk)
+    swing_clearance: bool = True  # keep the swing foot's points at z ≥ 0 (swing_join "spline")
+    swing_value_offset: bool = True  # the target includes the stance value offsets (spline)
     swing_knee_lift: float = 10.0  # deg, extra knee flexion in early swing (toe clearance)
     swing_lift_span: float = 0.30  # of the cycle, from toe off
     iterations: int = 12
@@ -1289,6 +1443,12 @@ class WalkDesign:
                 y1 = self._boundary(t_hs1, s, 1, warm_hs)
                 tsw = t_to + np.mod(ts[sw] - t_to, self.T)
                 ik_knee = self.idx[("knee", s)]
+                if p.swing_join == "spline":
+                    Q[np.ix_(sw, idx)] = self._swing_spline_q(s, idx, t_to, t_hs1, y0, y1,
+                                                              tsw - t_to)
+                    continue
+                if p.swing_join != "offset":
+                    raise ValueError(f"swing_join: 'offset' or 'spline', not {p.swing_join!r}")
                 for i, t in zip(sw, tsw):
                     Q[i, idx] = self.q_normative(t)[idx] + _swing_correction(
                         t - t_to, t_hs1 - t_to, y0, y1, p.swing_tau_v * self.T,
@@ -1299,6 +1459,52 @@ class WalkDesign:
                     Q[i, ik_knee] += (self.sign[("knee", s)] * np.deg2rad(p.swing_knee_lift)
                                       * 64.0 * x ** 3 * (1 - x) ** 3)
         return Q
+
+    def _swing_target(self, s, idx, t_to, t):
+        """The swing leg's coordinates ``idx`` at time t: normative plus the knee lift."""
+        p = self.p
+        y = self.q_normative(t)[idx]
+        x = np.clip((t - t_to) / (p.swing_lift_span * self.T), 0.0, 1.0)
+        j = idx.index(self.idx[("knee", s)])
+        y[j] += self.sign[("knee", s)] * np.deg2rad(p.swing_knee_lift) * 64.0 * x ** 3 * (1 - x) ** 3
+        return y
+
+    def _swing_spline_q(self, s, idx, t_to, t_hs1, y0, y1, s_eval):
+        """Swing coordinates ``idx`` at s_eval (s after toe off) by :func:`_swing_spline`; y0, y1:
+        the stance offsets from normative (value, velocity, acceleration) at toe off and at the
+        next heel strike."""
+        p = self.p
+        if not hasattr(self, "swing_active"):
+            self.swing_active = {}
+        h = t_hs1 - t_to
+        nodes = swing_spline_nodes(h, p.swing_intervals)
+        target = np.array([self._swing_target(s, idx, t_to, t_to + x) for x in nodes])
+        if p.swing_value_offset:  # plus the stance value offsets, joined by a quintic step
+            S = _smoothstep(nodes / h)[:, None]
+            target += (1 - S) * y0[0] + S * y1[0]
+        d0 = np.stack([self.q_normative(t_to, nu)[idx] for nu in range(3)]) + y0
+        d1 = np.stack([self.q_normative(t_hs1, nu)[idx] for nu in range(3)]) + y1
+        w = (2 * np.pi * p.swing_cutoff) ** (2 * p.swing_order)
+        clear = None
+        if p.swing_clearance:
+            pts = [c.name for c in self.model.contacts if c.foot == s]
+            base = [self._base_q(t_to + x) for x in nodes]
+
+            def clear(Y):
+                z = np.zeros((len(nodes), len(pts)))
+                Gz = np.zeros((len(nodes), len(pts), len(idx)))
+                for i, q in enumerate(base):
+                    q = q.copy()
+                    q[idx] = Y[i]
+                    self.kin.fk(q)
+                    for j, c in enumerate(pts):
+                        z[i, j] = self.kin.point(c)[2]
+                        Gz[i, j] = self.kin.jac("pt:" + c, pin.LOCAL_WORLD_ALIGNED)[2, idx]
+                return z, Gz
+        spl, na = _swing_spline(h, nodes, target, d0, d1, w, p.swing_intervals, p.swing_order,
+                                clear)
+        self.swing_active[s] = na
+        return spl(s_eval)
 
     def fit(self, ts, Q):
         """Periodic quintic splines of q (pelvis_tx as v·t + periodic part)."""

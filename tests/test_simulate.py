@@ -328,3 +328,30 @@ def test_forefoot_share_options(model):
 def test_unknown_construction_is_refused(model):
     with pytest.raises(ValueError, match="construction"):
         WalkDesign(model, WalkParameters(construction="magic")).build()
+
+
+def test_spline_swing_join_is_c2_smooth_and_clears_the_ground(model):
+    """The experimental swing join (``swing_join="spline"``, issue 9; off by default): on the
+    design's own splines q̈ has no jump at toe off or heel strike, the swing foot's points stay
+    above the ground, and the swing legs' accelerations are well below the bundled walk's
+    (hip 175, knee 442, ankle 339 rad/s²)."""
+    p = WalkParameters(swing_join="spline")
+    d = WalkDesign(model, p).build()
+    T = p.cycle_time
+    names = model.coordinates
+    legs = [names.index(n) for n in ("hip_flexion_r", "knee_angle_r", "ankle_angle_r")]
+    t = np.arange(0.0, T, 1e-3)
+    ph = np.mod(d.phase(t, "r"), 1.0)
+    _, _, qdd = d.evaluate(t)
+    swing = ph > p.stance
+    assert np.abs(qdd[swing][:, legs]).max() < 250.0
+    for tb in (p.stance * T, T):  # toe off and the next heel strike, right leg
+        a = d.evaluate(np.array([tb - 1e-4, tb + 1e-4]))[2]
+        assert np.abs(a[1, legs] - a[0, legs]).max() < 5.0  # rad/s², i.e. no jump
+    pts = [c.name for c in model.contacts if c.foot == "r"]
+    q = d.evaluate(t[swing & (ph < 0.995)][::5])[0]
+    zmin = np.inf
+    for qi in q:
+        d.kin.fk(qi)
+        zmin = min(zmin, min(d.kin.point(c)[2] for c in pts))
+    assert zmin > -1e-4
