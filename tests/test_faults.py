@@ -196,9 +196,9 @@ def test_logger_splitting_its_recording_leaves_complete_files_that_read_alone(gr
         if T.SUPPORT in topics:
             assert T.LAYOUT in topics[:topics.index(T.SUPPORT)], f
         assert k < 2 or topics[0] == T.LAYOUT, f
-        # 0.5 s from the file's first message (log times are reception times: the topics' can
-        # be a few ms out of order)
-        assert (max(times) - min(times)) / 1e9 < 0.55, f
+        # 0.5 s from the file's first message (log times are reception times: the topics' queues
+        # are taken in turn, so a message received earlier can be written a little later)
+        assert (max(times) - min(times)) / 1e9 < 0.75, f
         assert len(list(bag.read_support(f))) == len(supports)  # readable alone
         state_logs += [m.log_time_ns for m in msgs if m.topic == T.STATE]
         n_support += len(supports)
