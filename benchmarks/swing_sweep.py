@@ -1,11 +1,18 @@
-"""Issue 9 experiment: the swing join ("offset" or "spline") against min_knee_flexion, with and
-without the heel points 2 cm further back; per variant the seed's ten statements (right foot) and
-the walk's quality numbers. One variant per call, a JSON line appended to --out:
+"""Issue 9 experiments on the simulated walk: the swing join ("offset" or "spline") against
+min_knee_flexion, either construction (GRF first, the bundled walk's; or kinematics first, its
+KINEMATICS_PRESET), the heel points moved back, any WalkParameters set; per variant the seed's ten
+statements (right foot) and the walk's quality numbers. One variant per call, a JSON line appended
+to --out:
 
     PYTHONPATH=. .venv/bin/python benchmarks/swing_sweep.py --knee 10 --join spline \
         --cutoff 3 [--heel-back 0.02] [--out sweep.jsonl]
+    PYTHONPATH=. .venv/bin/python benchmarks/swing_sweep.py --construction kinematics \
+        --join spline --heel-back 0.03 --set height_harmonics=6 --set height_drop=0.004 \
+        --set knee_loading_extra=-4.5 --set pelvis_tilt_offset=-1 --set foot_flat=0.07 \
+        --set heel_rocker_lead=0.06
 """
 import argparse
+import ast
 import json
 import sys
 import time
@@ -17,7 +24,8 @@ import numpy as np
 from gait_support.decomposition import Decomposer
 from gait_support.default_model import DATA_FILE, model_from_dict
 from gait_support.findings import check
-from gait_support.simulate import WalkDesign, WalkParameters, simulate_walk, summarize
+from gait_support.simulate import (WalkDesign, WalkParameters, simulate_walk, summarize,
+                                   walk_parameters)
 from gait_support.summary import collect
 
 
@@ -65,7 +73,12 @@ def quality(model, d, states):
     hs = float(kn[np.argmin(np.minimum(ph, 1 - ph))])
     ms = (ph > 0.12) & (ph < p.heel_off)
     swk = (ph > p.stance)
+    ftot = f[..., 2].sum(axis=1) / BW
+    reserve = {key: float(max(A[:, i].max() for i, n in enumerate(names) if n.startswith(key)))
+               for key in ("hip_flexion", "mtp_angle", "knee_angle")}
     return dict(peak1=s["peak1"], peak2=s["peak2"], valley=s["valley"],
+                grf_total_range=(float(ftot.min()), float(ftot.max())),
+                grf_dframe_max=float(np.abs(np.diff(ftot)).max()), reserve_max=reserve,
                 residual_rms_pct=100 * s["residual_rms_bw"], reserves_top=top,
                 loaded_z_max=float(np.abs(pos[..., 2][loaded]).max()),
                 slip_max=float(slip.max()), swing_z_min=float(pos[..., 2][~loaded].min()), swing_dip_at=dip,
@@ -76,7 +89,9 @@ def quality(model, d, states):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--knee", type=float, default=25.0)
+    ap.add_argument("--construction", default="grf", choices=("grf", "kinematics"))
+    ap.add_argument("--knee", type=float, default=None, help="min_knee_flexion (default: the "
+                    "construction's)")
     ap.add_argument("--join", default="offset")
     ap.add_argument("--cutoff", type=float, default=3.5)
     ap.add_argument("--order", type=int, default=3)
@@ -88,27 +103,33 @@ def main():
     a = ap.parse_args()
     t0 = time.time()
     model = model_variant(a.heel_back)
-    kw = dict(min_knee_flexion=a.knee, swing_join=a.join, swing_cutoff=a.cutoff,
-              swing_order=a.order, swing_intervals=a.intervals)
+    kw = dict(swing_join=a.join, swing_cutoff=a.cutoff, swing_order=a.order,
+              swing_intervals=a.intervals)
+    if a.knee is not None:
+        kw["min_knee_flexion"] = a.knee
     if a.lift is not None:
         kw["swing_knee_lift"] = a.lift
     for kv in a.set:
         k, v = kv.split("=")
-        kw[k] = type(getattr(WalkParameters(), k))(v)
-    p = replace(WalkParameters(), **kw)
+        d0 = getattr(WalkParameters(), k)
+        kw[k] = ast.literal_eval(v) if isinstance(d0, (tuple, bool)) else type(d0)(v)
+    base = WalkParameters() if a.construction == "grf" else walk_parameters("kinematics")
+    p = replace(base, **kw)
     d = WalkDesign(model, p).build()
     states = simulate_walk(model, params=p, design=d)
     q = quality(model, d, states)
     dec = Decomposer(model)
-    fs = check(collect(dec.decompose(st) for st in states), "r")
-    out = dict(params=kw, heel_back=a.heel_back, met=int(sum(bool(f.met) for f in fs)),
+    sr = collect(dec.decompose(st) for st in states)
+    fs = check(sr, "r")
+    q["velocity_absmax_bw"] = float(np.abs(sr.group("r", kind="velocity")).max()
+                                    / model.body_weight)
+    out = dict(construction=a.construction, params=kw, heel_back=a.heel_back, met=int(sum(bool(f.met) for f in fs)),
                findings=[f.line() for f in fs], quality=q, seconds=time.time() - t0)
     txt = json.dumps(out, default=float)
     if a.out:
         with open(a.out, "a") as fh:
             fh.write(txt + "\n")
-    print(f"knee {a.knee} join {a.join} cutoff {a.cutoff} order {a.order} heel_back {a.heel_back}"
-          f" {kw}: {out['met']} of {len(fs)}")
+    print(f"{a.construction} heel_back {a.heel_back} {kw}: {out['met']} of {len(fs)}")
     for line in out["findings"]:
         print("  " + line)
     print("  quality:", json.dumps(q))

@@ -259,7 +259,14 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   reach. Cut-offs 3 and 5 Hz (with the heels back, 10° and 5°) trade the same margins: GMED
   0.24–0.32 < VAS 0.29–0.40 BW, 7–8 of 10, swing knee q̈ 177–310 rad/s². Loaded points stay within
   2.5–8e-8 m of the ground (bundled 8.8e-9 m: the quintic fit of the grid rings a little at the
-  joins). No variant meets 10 of 10; not kept.
+  joins). No variant meets 10 of 10; not kept. On the kinematics-first construction (69 variants,
+  ``benchmarks/swing_sweep.py --construction kinematics``; bags/README.md has the table's
+  summary): swing knee q̈ 531 → 170 rad/s², hip flexion reserve 150 → ~30 N m; mid-stance goes
+  to gluteus medius only with ``knee_loading_extra`` −3…−9° (below normative), heel-strike
+  gravity < 0.1 BW only with the heels 3 cm back; the best, 9 of 10 (heels 3 cm, harmonics 6,
+  drop 4 mm, knee_loading_extra −4.5, pelvis_tilt_offset −1, foot_flat 0.07, heel_rocker_lead
+  0.06), misses the first peak (GMAX ~0 there), with the contralateral share at the 15 % limit
+  and a 538 N m mtp reserve at toe off (bundled 42); not kept.
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
