@@ -30,19 +30,17 @@ m z c̈_x = (c_x − p_x) F_z − L̇_y turns into a braking spike and then a pr
 +0.92 / +0.03 at 10 / 13 / 20 / 30 %), but the first peak is still VAS, GMEDA, GMEDP (GMAX ~0.06 BW).
 """
 import argparse
-import ast
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).parent))
-from swing_sweep import model_variant  # noqa: E402
+from swing_sweep import model_variant, walk_params  # noqa: E402
 
 from gait_support.simulate import (ForceSolver, WalkDesign, WalkParameters, _Kin,  # noqa: E402
-                                   simulate_walk, walk_parameters)
+                                   simulate_walk)
 
 
 def build(a):
@@ -52,14 +50,7 @@ def build(a):
         model = load_model("default")
         return model, list(bag.read_states("bags/normal_walk.mcap")), WalkParameters()
     model = model_variant(a.heel_back)
-    kw = dict(swing_join=a.join, swing_cutoff=a.cutoff, swing_order=a.order,
-              swing_intervals=a.intervals)
-    for kv in a.set:
-        k, v = kv.split("=")
-        d0 = getattr(WalkParameters(), k)
-        kw[k] = ast.literal_eval(v) if isinstance(d0, (tuple, bool)) else type(d0)(v)
-    base = WalkParameters() if a.construction == "grf" else walk_parameters("kinematics")
-    p = replace(base, **kw)
+    p, _ = walk_params(a)
     states = simulate_walk(model, params=p, design=WalkDesign(model, p).build())
     return model, states, p
 

@@ -87,6 +87,23 @@ def quality(model, d, states):
                 knee_swing_peak=float(kn[swk].max()))
 
 
+def walk_params(a) -> tuple:
+    """(WalkParameters, the values set) of the command line's variant (construction, join, --knee,
+    --lift, --set key=value)."""
+    kw = dict(swing_join=a.join, swing_cutoff=a.cutoff, swing_order=a.order,
+              swing_intervals=a.intervals)
+    if getattr(a, "knee", None) is not None:
+        kw["min_knee_flexion"] = a.knee
+    if getattr(a, "lift", None) is not None:
+        kw["swing_knee_lift"] = a.lift
+    for kv in a.set:
+        k, v = kv.split("=")
+        d0 = getattr(WalkParameters(), k)
+        kw[k] = ast.literal_eval(v) if isinstance(d0, (tuple, bool)) else type(d0)(v)
+    base = WalkParameters() if a.construction == "grf" else walk_parameters("kinematics")
+    return replace(base, **kw), kw
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--construction", default="grf", choices=("grf", "kinematics"))
@@ -103,18 +120,7 @@ def main():
     a = ap.parse_args()
     t0 = time.time()
     model = model_variant(a.heel_back)
-    kw = dict(swing_join=a.join, swing_cutoff=a.cutoff, swing_order=a.order,
-              swing_intervals=a.intervals)
-    if a.knee is not None:
-        kw["min_knee_flexion"] = a.knee
-    if a.lift is not None:
-        kw["swing_knee_lift"] = a.lift
-    for kv in a.set:
-        k, v = kv.split("=")
-        d0 = getattr(WalkParameters(), k)
-        kw[k] = ast.literal_eval(v) if isinstance(d0, (tuple, bool)) else type(d0)(v)
-    base = WalkParameters() if a.construction == "grf" else walk_parameters("kinematics")
-    p = replace(base, **kw)
+    p, kw = walk_params(a)
     d = WalkDesign(model, p).build()
     states = simulate_walk(model, params=p, design=d)
     q = quality(model, d, states)
