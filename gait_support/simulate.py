@@ -539,17 +539,14 @@ def _swing_spline(h, ts_q, target, d0, d1, w, n_int=40, order=3, clearance=None,
     t = np.concatenate([np.zeros(k), np.linspace(0.0, h, n_int + 1), np.full(k, h)])
     nb = len(t) - k - 1
     basis = BSpline(t, np.eye(nb), k)
-    xg, wg = np.polynomial.legendre.leggauss(6)
-    edges = np.linspace(0.0, h, n_int + 1)
-    a, b = edges[:-1, None], edges[1:, None]
-    xs = (0.5 * (b - a) * xg + 0.5 * (a + b)).ravel()
-    ws = (0.5 * (b - a) * wg).ravel()
+    xs, ws = swing_spline_nodes(h, n_int)  # both integrals on these nodes (ts_q are they)
+    if len(ts_q) != len(xs) or not np.allclose(ts_q, xs):
+        raise ValueError("ts_q: the nodes of swing_spline_nodes(h, n_int)")
     Dm = basis(xs, order)
-    B0 = basis(ts_q)
+    B0 = basis(xs)
     G = Dm.T @ (ws[:, None] * Dm)
-    wq = _swing_quadrature_weights(ts_q, h, n_int)
-    H = G + w * B0.T @ (wq[:, None] * B0)
-    rhs = w * B0.T @ (wq[:, None] * target)
+    H = G + w * B0.T @ (ws[:, None] * B0)
+    rhs = w * B0.T @ (ws[:, None] * target)
     C = np.vstack([basis(np.array([0.0, h]), nu) for nu in range(3)])  # q(0), q(h), q̇(0), ...
     dvec = np.vstack([np.stack([d0[nu], d1[nu]]) for nu in range(3)])
     nc = len(C)
@@ -614,20 +611,13 @@ def _swing_spline(h, ts_q, target, d0, d1, w, n_int=40, order=3, clearance=None,
     return BSpline(t, coef, k), nact
 
 
-def _swing_quadrature_weights(ts_q, h, n_int):
-    """Weights of the data term's nodes (``swing_spline_nodes``: 6 Gauss–Legendre points on each
-    of the n_int intervals)."""
+def swing_spline_nodes(h, n_int=40):
+    """Quadrature nodes and weights on [0, h]: 6 Gauss–Legendre points on each of n_int
+    intervals (the swing spline's integrals; its target is sampled at the nodes)."""
     xg, wg = np.polynomial.legendre.leggauss(6)
     edges = np.linspace(0.0, h, n_int + 1)
-    return np.tile(wg, n_int) * np.repeat(0.5 * np.diff(edges), len(wg))
-
-
-def swing_spline_nodes(h, n_int=40):
-    """The data term's nodes on [0, h]: 6 Gauss–Legendre points on each of n_int intervals."""
-    xg, _ = np.polynomial.legendre.leggauss(6)
-    edges = np.linspace(0.0, h, n_int + 1)
     a, b = edges[:-1, None], edges[1:, None]
-    return (0.5 * (b - a) * xg + 0.5 * (a + b)).ravel()
+    return (0.5 * (b - a) * xg + 0.5 * (a + b)).ravel(), (0.5 * (b - a) * wg).ravel()
 
 
 # --------------------------------------------------------------------------------------------
@@ -1481,10 +1471,8 @@ class WalkDesign:
         the stance offsets from normative (value, velocity, acceleration) at toe off and at the
         next heel strike."""
         p = self.p
-        if not hasattr(self, "swing_active"):
-            self.swing_active = {}
         h = t_hs1 - t_to
-        nodes = swing_spline_nodes(h, p.swing_intervals)
+        nodes, _ = swing_spline_nodes(h, p.swing_intervals)
         target = np.array([self._swing_target(s, idx, t_to, t_to + x) for x in nodes])
         if p.swing_value_offset:  # plus the stance value offsets, joined by a quintic step
             S = _smoothstep(nodes / h)[:, None]
@@ -1508,9 +1496,8 @@ class WalkDesign:
                         z[i, j] = self.kin.point(c)[2]
                         Gz[i, j] = self.kin.jac("pt:" + c, pin.LOCAL_WORLD_ALIGNED)[2, idx]
                 return z, Gz
-        spl, na = _swing_spline(h, nodes, target, d0, d1, w, p.swing_intervals, p.swing_order,
-                                clear)
-        self.swing_active[s] = na
+        spl, _ = _swing_spline(h, nodes, target, d0, d1, w, p.swing_intervals, p.swing_order,
+                               clear)
         return spl(s_eval)
 
     def fit(self, ts, Q):
