@@ -29,12 +29,28 @@ from gait_support.simulate import (WalkDesign, WalkParameters, simulate_walk, su
 from gait_support.summary import collect
 
 
-def model_variant(heel_back: float):
+def model_variant(heel_back: float, mtp_down: float = 0.0):
+    """The default model with its heel points ``heel_back`` m further back and its MTP joint
+    ``mtp_down`` m lower (0.02: the axis on the metatarsal line, which the toe rocker needs; what
+    hangs on the toes moved with it, so their world positions do not change)."""
     spec = json.loads(Path(DATA_FILE).read_text())
     for c in spec["contacts"]:
         if c["role"] == "heel":
             c["location"][0] -= heel_back
-    return model_from_dict(spec, source=f"heel points {heel_back * 100:g} cm back")
+        if c["body"] == "toes_r":
+            c["location"][2] += mtp_down
+    for b in spec["bodies"]:
+        if b["name"] == "toes_r":
+            b["location"][2] -= mtp_down
+            b["com"][2] += mtp_down
+    for m in spec["muscles"]:
+        for body, pt in m["path"]:
+            if body == "toes_r":
+                pt[2] += mtp_down
+    src = f"heel points {heel_back * 100:g} cm back"
+    if mtp_down:
+        src += f", MTP joint {mtp_down * 100:g} cm lower"
+    return model_from_dict(spec, source=src)
 
 
 def quality(model, d, states):
@@ -115,11 +131,12 @@ def main():
     ap.add_argument("--intervals", type=int, default=40)
     ap.add_argument("--lift", type=float, default=None)
     ap.add_argument("--heel-back", type=float, default=0.0)
+    ap.add_argument("--mtp-down", type=float, default=0.0)
     ap.add_argument("--set", action="append", default=[], help="extra WalkParameters key=value")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     t0 = time.time()
-    model = model_variant(a.heel_back)
+    model = model_variant(a.heel_back, a.mtp_down)
     p, kw = walk_params(a)
     d = WalkDesign(model, p).build()
     states = simulate_walk(model, params=p, design=d)
@@ -129,7 +146,7 @@ def main():
     fs = check(sr, "r")
     q["velocity_absmax_bw"] = float(np.abs(sr.group("r", kind="velocity")).max()
                                     / model.body_weight)
-    out = dict(construction=a.construction, params=kw, heel_back=a.heel_back, met=int(sum(bool(f.met) for f in fs)),
+    out = dict(construction=a.construction, params=kw, heel_back=a.heel_back, mtp_down=a.mtp_down, met=int(sum(bool(f.met) for f in fs)),
                findings=[f.line() for f in fs], quality=q, seconds=time.time() - t0)
     txt = json.dumps(out, default=float)
     if a.out:

@@ -120,18 +120,17 @@ def check(s: Series, foot: str = "r") -> list[Finding]:
     out.append(Finding("Centrifugal (velocity) forces are small and reduce the GRF",
                        f"mean {v.mean() / bw:+.3f} BW, largest |.| {np.abs(v).max() / bw:.3f} BW",
                        v.mean() <= 0 and np.abs(v).max() < 0.15 * bw))
-    # 7. contralateral muscles give at most 15 %
-    contra = s.group(foot, kind="muscle", side=other)[ws]
+    # 7. the muscles of the contralateral leg give at most 15 % (sided trunk muscles excluded)
+    leg = s.leg_groups(other)
+    contra = s.group(foot, kind="muscle", group=leg, side=other)[ws]
     loaded = grf[ws] > 0.2 * bw
     frac = np.abs(contra[loaded]) / grf[ws][loaded]
     j = np.nonzero(ws)[0][np.nonzero(loaded)[0][np.argmax(frac)]]
     # the other leg's group that gives most (by magnitude) at that frame: which muscle is it
-    groups = sorted({g_ for g_, k_, sd in zip(s.layout.groups, s.layout.kinds, s.layout.sides)
-                     if k_ == "muscle" and sd == other})
-    cg = {g_: s.group(foot, kind="muscle", group=g_, side=other)[j] for g_ in groups}
+    cg = {g_: s.group(foot, kind="muscle", group=g_, side=other)[j] for g_ in sorted(leg)}
     top_c = max(cg, key=lambda k_: abs(cg[k_])) if cg else "-"
-    cj = s.group(foot, kind="muscle", side=other)[j]
-    out.append(Finding("Contralateral muscles give at most 15 % of the vertical GRF",
+    cj = s.group(foot, kind="muscle", group=leg, side=other)[j]
+    out.append(Finding("Contralateral (leg) muscles give at most 15 % of the vertical GRF",
                        f"max {frac.max():.0%} at t = {t[j]:.3f} s ({cj / bw:+.2f} BW, most "
                        f"{top_c}_{other} {cg.get(top_c, 0.0) / bw:+.2f} BW; stance frames with "
                        f"GRF > 0.2 BW)", frac.max() <= 0.15))

@@ -10,6 +10,9 @@ from .errors import InputError
 
 MAJOR = ("DF", "GMAX", "VAS", "GMEDA", "GMEDP", "SOL", "GAS", "HAMS", "RF", "ADM", "ILPSO",
          "ERCSPN")
+# trunk muscles (back and abdominal): a sided one (gait2354's ercspn_l, intobl_l, ...) is not a
+# muscle of that leg
+TRUNK_GROUPS = frozenset({"ERCSPN", "EO", "IO", "EXTOBL", "INTOBL"})
 OTHERS = {"gravity": "gravity", "velocity": "velocity", "ligament": "ligaments",
           "inertial": "inertial"}
 PHASES = ("early", "mid", "late")
@@ -36,6 +39,12 @@ class Series:
     def group(self, side_foot: str, *, kind=None, group=None, side=None) -> np.ndarray:
         m = self.layout.mask(kind=kind, group=group, side=side)
         return self.fz(side_foot)[:, m].sum(axis=1)
+
+    def leg_groups(self, side: str) -> set:
+        """The muscle groups of leg ``side`` (its sided muscles less the trunk's)."""
+        lay = self.layout
+        return {g for g, k, sd in zip(lay.groups, lay.kinds, lay.sides)
+                if k == "muscle" and sd == side and g not in TRUNK_GROUPS}
 
 
 def collect(frames) -> Series:

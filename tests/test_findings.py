@@ -148,3 +148,27 @@ def test_gravity_window_before_foot_flat_excludes_the_foot_flat_frame(series):
         m = re.search(r"before FF [\d.]+ BW at t = ([\d.]+) s", f.value)
         assert m, f.value
         assert ev["HS"] <= float(m.group(1)) < ev["FF"]
+
+
+def test_contralateral_statement_counts_the_other_legs_muscles_not_sided_trunk_muscles():
+    """Seed §3 speaks of "the muscles of the contralateral leg": an OpenSim model's ercspn_l (a
+    back muscle with a side) must not count as one (it did: 35 % on subject01's trial)."""
+    from gait_support.decomposition import Layout
+    from gait_support.summary import Series
+    lay = Layout(model="m", body_weight=1000.0,
+                 names=("vas_r", "ercspn_l", "glut_med1_l", "gravity"),
+                 kinds=("muscle", "muscle", "muscle", "gravity"),
+                 groups=("VAS", "ERCSPN", "GMEDA", "gravity"), sides=("r", "l", "l", ""))
+    t = np.arange(51) * 0.02
+    n = len(t)
+    fr = np.tile([500.0, 300.0, 50.0, 100.0], (n, 1))
+    meas = np.column_stack([fr.sum(axis=1), np.zeros(n), fr.sum(axis=1)])
+    ev = [()] * n
+    for time, e in ((0.0, "HS_r"), (0.1, "FF_r"), (0.2, "TO_l"), (0.6, "HO_r"), (0.98, "TO_r")):
+        ev[int(round(time / 0.02))] = (e,)
+    s = Series(lay, t, fr, np.zeros_like(fr), fr, np.zeros_like(fr), np.full_like(fr, np.nan),
+               meas, np.zeros(n), ev)
+    assert s.leg_groups("l") == {"GMEDA"}
+    f = next(f for f in check(s, "r") if f.statement.startswith("Contralateral"))
+    assert f.met, f.line()
+    assert "max 5%" in f.value and "GMEDA_l" in f.value, f.value

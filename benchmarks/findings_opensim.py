@@ -1,0 +1,127 @@
+"""Issue 9: the seed's ten statements on a real recording — OpenSim's subject01 walk (gait2354) —
+decomposed with the seed's own contact model, to tell which misses on the simulated walk come
+from that walk and which from the method.
+
+Inputs (read by path from ../shared/data/opensim_gait2354, nothing written there): the IK
+kinematics (0.4–1.6 s, smoothing splines at ``--cutoff`` Hz, evaluated at ``--rate`` Hz), the
+force plates, and muscle forces by static optimization (``gait_support.static_optimization``,
+CMC's reserve and residual actuators take what the muscles cannot), since OpenSim's CMC forces
+cover only 0.83–1.19 s. Contact: the seed's model (a), five points per foot placed from the
+trial's COP path and the measured load split over them reproducing the COP
+(``compare_contact.gait2354_contacts`` / ``split_foot_load``); points above 1 % BW are held.
+The right foot's stance (HS 0.617 s, TO 1.413 s) is checked by ``gait_support.findings``:
+
+    .venv/bin/python benchmarks/findings_opensim.py [--rate 200] [--cutoff 6] [--csv out.csv]
+"""
+import argparse
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from gait_support.compare_contact import gait2354_contacts, split_foot_load
+from gait_support.compare_opensim import load_model
+from gait_support.decomposition import Decomposer
+from gait_support.findings import check
+from gait_support.opensim_data import read_external_loads, read_kinematics
+from gait_support.opensim_iaa import Trial
+from gait_support.opensim_model import with_contacts
+from gait_support.state import GaitState
+from gait_support.static_optimization import StaticOptimizer
+from gait_support.summary import MAJOR, collect, stances
+
+
+def trial_states(rate: float, cutoff: float, t0: float = 0.45, t1: float = 1.55):
+    import pinocchio as pin
+    trial = Trial.subject01()
+    base = load_model(trial)
+    model = with_contacts(base, gait2354_contacts(base, trial))
+    from pathlib import Path
+    ik = Path(trial.grf_xml).parent / "subject01_walk1_ik.mot"
+    times = np.arange(t0, t1 + 1e-9, 1.0 / rate)
+    kin = read_kinematics(ik, model, cutoff_hz=cutoff).at(times)
+    loads = read_external_loads(trial.grf_xml).at(times)
+    feet_f = {s: loads.foot(s) for s in ("r", "l")}
+    pm, data = model.pin_model, model.pin_model.createData()
+    joints = [model.bodies[c.body].joint_id for c in model.contacts]
+    local = [model.bodies[c.body].placement.act(np.asarray(c.location, float))
+             for c in model.contacts]
+    feet = np.array([c.foot for c in model.contacts])
+    out = []
+    for i, t in enumerate(times):
+        qf, _, _, _ = model.coordinate_map.full(kin.q[i], kin.qd[i])
+        pin.forwardKinematics(pm, data, qf)
+        P = np.array([data.oMi[int(j)].act(p) for j, p in zip(joints, local)])
+        F = np.zeros((len(P), 3))
+        for s in ("r", "l"):
+            sel = np.nonzero(feet == s)[0]
+            F[sel] = split_foot_load(P[sel], feet_f[s].force[i], feet_f[s].point[i])
+        out.append(GaitState(
+            time=float(t), coordinate_names=model.coordinates, q=kin.q[i], qd=kin.qd[i],
+            qdd=kin.qdd[i], muscle_names=model.muscle_names,
+            muscle_forces=np.zeros(len(model.muscles)), actuator_names=model.actuator_names,
+            actuator_forces=np.zeros(len(model.actuators)), contact_names=model.contact_names,
+            contact_feet=tuple(feet), contact_positions=P, contact_forces=F, model=model.name,
+            body_weight=model.body_weight))
+    return model, out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--cutoff", type=float, default=6.0)
+    ap.add_argument("--csv", default=None)
+    a = ap.parse_args()
+    t_start = time.time()
+    model, states = trial_states(a.rate, a.cutoff)
+    so = StaticOptimizer(model)
+    states = [so.solve(st) for st in states]
+    dec = Decomposer(model)  # the seed's contact model, 1 % BW threshold
+    res = [dec.decompose(st) for st in states]
+    s = collect(res)
+    bw = model.body_weight
+    closure = max(abs(r.closure_error) for r in res) if hasattr(res[0], "closure_error") else None
+    acts = np.array([np.abs(st.actuator_forces).max() for st in states])
+    print(f"subject01_walk1, {len(states)} frames at {a.rate:g} Hz ({a.cutoff:g} Hz smoothing), "
+          f"static optimization; largest actuator (reserve/residual) {acts.max():.1f}"
+          + (f"; closure {closure:.2e} N" if closure is not None else ""))
+    fs = check(s, "r")
+    for f in fs:
+        print("  " + f.line())
+    print(f"  {sum(bool(f.met) for f in fs)} of {len(fs)} met ({time.time() - t_start:.0f} s)")
+    # mid-stance (CTO→HO) inside CMC's window, with SO's forces and with CMC's own
+    ev = stances(s, "r")[0]
+    from gait_support.compare_contact import opensim_trial
+    m2, cmc_states = opensim_trial()
+    d2 = Decomposer(m2)
+    s2 = collect(d2.decompose(st) for st in cmc_states)
+    lo, hi = max(ev["CTO"], s2.time[0]), min(ev["HO"], s2.time[-1])
+    print(f"  mid-stance means, {lo:.3f}–{hi:.3f} s (CTO→HO within CMC's window), BW:")
+    for name, ser in (("static optimization", s), ("CMC (reference)", s2)):
+        w = (ser.time >= lo) & (ser.time <= hi)
+        vals = {g: ser.group("r", kind="muscle", group=g, side="r")[w].mean() / bw
+                for g in ("GMEDA", "GMEDP", "VAS", "GMAX", "SOL", "GAS", "DF")}
+        grav = ser.group("r", kind="gravity")[w].mean() / bw
+        grf = ser.measured[w, 0].mean() / bw
+        print(f"    {name:20s} GMED {vals['GMEDA'] + vals['GMEDP']:.2f} (A {vals['GMEDA']:.2f}, "
+              f"P {vals['GMEDP']:.2f}), VAS {vals['VAS']:.2f}, GMAX {vals['GMAX']:.2f}, SOL "
+              f"{vals['SOL']:.2f}, GAS {vals['GAS']:.2f}, gravity {grav:.2f}; GRF {grf:.2f} "
+              f"({int(w.sum())} frames)")
+    ik = model.coordinate_index["knee_angle_r"]
+    w = (s.time >= lo) & (s.time <= hi)
+    kn = -np.rad2deg(np.array([st.q[ik] for st in states]))[w]  # gait2354: flexion negative
+    print(f"    right knee flexion there {kn.min():.0f}–{kn.max():.0f}°")
+    if a.csv:
+        with open(a.csv, "w") as fh:
+            fh.write("time_s,measured_r_N," + ",".join(MAJOR) + ",gravity,velocity\n")
+            for i, t in enumerate(s.time):
+                row = [s.group("r", kind="muscle", group=g, side="r")[i] for g in MAJOR]
+                fh.write(f"{t:.4f},{s.measured[i, 0]:.2f}," + ",".join(f"{v:.2f}" for v in row)
+                         + f",{s.group('r', kind='gravity')[i]:.2f},"
+                         f"{s.group('r', kind='velocity')[i]:.2f}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
