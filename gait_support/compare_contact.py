@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .summary import MAJOR
+from .summary import MAJOR, leg_muscles
 
 MODELS = ("points", "rolling", "weld")
 PHASES = ("early", "mid", "late")
@@ -195,8 +195,8 @@ def phase_labels(model, states, foot: str = "r", threshold_bw: float = 0.01) -> 
 
 
 def group_series(results, foot: str = "r") -> dict:
-    """{group: (n,) N} of the foot's vertical GRF: ipsilateral muscle groups (seed), CONTRA (all
-    contralateral muscles), GRAVITY, VELOCITY, LIG, INERTIAL, CONTACT (forces not enforced),
+    """{group: (n,) N} of the foot's vertical GRF: ipsilateral muscle groups (seed), CONTRA (the
+    contralateral leg's muscles), GRAVITY, VELOCITY, LIG, INERTIAL, CONTACT (forces not enforced),
     ACTUATORS (residuals and reserves), SUM (everything) and MEASURED."""
     lay = results[0].layout
     fz = np.array([r.fz_right if foot == "r" else r.fz_left for r in results])
@@ -206,7 +206,7 @@ def group_series(results, foot: str = "r") -> dict:
     for g in MAJOR:
         out[g] = fz[:, mus & (groups == g) & (sides == foot)].sum(axis=1)
     other = "l" if foot == "r" else "r"
-    out["CONTRA"] = fz[:, mus & (sides == other)].sum(axis=1)
+    out["CONTRA"] = fz[:, leg_muscles(lay, other)].sum(axis=1)
     for g, k in (("GRAVITY", "gravity"), ("VELOCITY", "velocity"), ("LIG", "ligament"),
                  ("INERTIAL", "inertial"), ("CONTACT", "contact"), ("ACTUATORS", "actuator")):
         out[g] = fz[:, kinds == k].sum(axis=1)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .summary import Series, stances
+from .summary import Series, leg_muscles, stances
 
 EVENT_NAMES = ("HS", "FF", "HO", "MO", "TO")
 FIG3 = {"A": ("early stance", ("DF", "GMAX", "VAS", "GMEDP"), False),
@@ -145,9 +145,10 @@ def draw(s: Series, path=None, foot: str = "r", title: str | None = None, cycle_
     ax.set_title("Fig. 1: components of the vertical GRF")
     # Fig. 2: stacked ipsi + contra = muscles+ligaments
     ax = axes[0, 1]
-    ipsi = _group(s, foot, sel, kind="muscle", side={foot, ""}) + _group(s, foot, sel,
-                                                                          kind="ligament")
-    contra = _group(s, foot, sel, kind="muscle", side=other)
+    # contra: the other leg's muscles; ipsi: every other muscle (trunk too) and the ligaments
+    cm = leg_muscles(s.layout, other)
+    contra = s.fz(foot)[sel][:, cm].sum(axis=1)
+    ipsi = _group(s, foot, sel, kind={"muscle", "ligament"}) - contra
     ax.stackplot(X, y(ipsi), y(contra), colors=["0.80", "0.90"],
                  labels=["Muscles+Ligaments: ipsi. share", "Muscles+Ligaments: contra. share"], zorder=0)
     ax.plot(X, y(ipsi), lw=1.6, label="Ipsi. Muscles+Ligaments")

@@ -44,6 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .summary import leg_muscles
+
 TIME = "time"
 CYCLE = "gait_cycle_pct_x100"
 FEET = {"r": "right", "l": "left"}
@@ -119,7 +121,8 @@ def panels(layout, foot: str = "r") -> dict:
     for f, name in FEET.items():
         o = "l" if f == "r" else "r"
         base = f"/support/{name}"
-        ipsi = (musc & (sides != o)) | lig
+        contra = leg_muscles(layout, o)  # the other leg's muscles (sided trunk muscles not)
+        ipsi = (musc & ~contra) | lig
         add(f"{base}/grf", [("GRF (input)", row(np.zeros(k), 1.0))], f, 1 / bw,
             [(_GRAY, 5.0)])
         add(f"{base}/total", [("Total", row(np.ones(k)))], f, 1 / bw, [(_WHITE, 1.0)])
@@ -131,7 +134,7 @@ def panels(layout, foot: str = "r") -> dict:
             [(_PALETTE[0], 2.0), (_PALETTE[1], 2.0), (_PALETTE[2], 2.0), (_PALETTE[3], 3.0),
              (_PALETTE[7], 1.0)])
         add(f"{base}/fig2", [("Muscles+Ligaments", row(ml)), ("Ipsi. Muscles+Ligaments", row(ipsi)),
-                             ("Contra. Muscles", row(musc & (sides == o)))], f, 1 / bw,
+                             ("Contra. Muscles", row(contra))], f, 1 / bw,
             [((190, 150, 90), 6.0), (_PALETTE[0], 2.0), (_PALETTE[1], 2.0)])
         for ph, gs in FIG3.items():
             rows = group_rows(gs, {f})

@@ -42,9 +42,15 @@ class Series:
 
     def leg_groups(self, side: str) -> set:
         """The muscle groups of leg ``side`` (its sided muscles less the trunk's)."""
-        lay = self.layout
-        return {g for g, k, sd in zip(lay.groups, lay.kinds, lay.sides)
-                if k == "muscle" and sd == side and g not in TRUNK_GROUPS}
+        m = leg_muscles(self.layout, side)
+        return {g for g, x in zip(self.layout.groups, m) if x}
+
+
+def leg_muscles(layout, side: str) -> np.ndarray:
+    """Mask of the muscles of leg ``side``: the muscles of that side less the trunk's (a back or
+    abdominal muscle with a side, e.g. gait2354's ercspn_l, is not a muscle of the leg)."""
+    return np.array([k == "muscle" and sd == side and g not in TRUNK_GROUPS
+                     for k, g, sd in zip(layout.kinds, layout.groups, layout.sides)], dtype=bool)
 
 
 def collect(frames) -> Series:

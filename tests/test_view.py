@@ -465,3 +465,20 @@ def test_live_stream_into_the_viewer(viewer, trial, tmp_path):
     plot = _png(client.take_screenshot(fig1.view_id))
     assert plot.std() > 0.04 and len(np.unique((plot * 31).astype(int).reshape(-1, 3),
                                                axis=0)) > 60
+
+
+def test_fig2_splits_every_muscle_once_between_ipsi_and_contra_with_a_sided_trunk_muscle():
+    """Seed Fig. 2: ipsi. muscles+ligaments + contra. (leg) muscles = muscles+ligaments. A back
+    muscle with a side (gait2354's ercspn_l) belongs to neither leg: it goes to the ipsi. share,
+    not to the contralateral leg's (where it was counted)."""
+    from gait_support.decomposition import Layout
+    lay = Layout(model="m", body_weight=700.0,
+                 names=("vas_r", "vas_l", "ercspn_l", "ercspn_r", "lig_knee_r", "gravity"),
+                 kinds=("muscle", "muscle", "muscle", "muscle", "ligament", "gravity"),
+                 groups=("VAS", "VAS", "ERCSPN", "ERCSPN", "LIG", "gravity"),
+                 sides=("r", "l", "l", "r", "r", ""))
+    P = RV.panels(lay)["/support/right/fig2"]
+    W = dict(zip(P.names, P.W))
+    np.testing.assert_array_equal(W["Ipsi. Muscles+Ligaments"] + W["Contra. Muscles"],
+                                  W["Muscles+Ligaments"])
+    np.testing.assert_array_equal(W["Contra. Muscles"][:-1], [0, 1, 0, 0, 0, 0])
