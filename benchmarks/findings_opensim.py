@@ -9,18 +9,19 @@ CMC's reserve and residual actuators take what the muscles cannot), since OpenSi
 cover only 0.83–1.19 s. Contact: the seed's model (a), five points per foot placed from the
 trial's COP path and the measured load split over them reproducing the COP
 (``compare_contact.gait2354_contacts`` / ``split_foot_load``); points above 1 % BW are held.
-The right foot's stance (HS 0.617 s, TO 1.413 s) is checked by ``gait_support.findings``:
+The right foot's stance (HS 0.62 s, TO 1.43 s at the 1 % BW threshold) is checked by
+``gait_support.findings``:
 
     .venv/bin/python benchmarks/findings_opensim.py [--rate 200] [--cutoff 6] [--csv out.csv]
 """
 import argparse
 import sys
 import time
-from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
-from gait_support.compare_contact import gait2354_contacts, split_foot_load
+from gait_support.compare_contact import gait2354_contacts, opensim_trial, split_foot_load
 from gait_support.compare_opensim import load_model
 from gait_support.decomposition import Decomposer
 from gait_support.findings import check
@@ -37,7 +38,6 @@ def trial_states(rate: float, cutoff: float, t0: float = 0.45, t1: float = 1.55)
     trial = Trial.subject01()
     base = load_model(trial)
     model = with_contacts(base, gait2354_contacts(base, trial))
-    from pathlib import Path
     ik = Path(trial.grf_xml).parent / "subject01_walk1_ik.mot"
     times = np.arange(t0, t1 + 1e-9, 1.0 / rate)
     kin = read_kinematics(ik, model, cutoff_hz=cutoff).at(times)
@@ -81,18 +81,17 @@ def main():
     res = [dec.decompose(st) for st in states]
     s = collect(res)
     bw = model.body_weight
-    closure = max(abs(r.closure_error) for r in res) if hasattr(res[0], "closure_error") else None
+    closure = max(abs(r.closure_error) for r in res)
     acts = np.array([np.abs(st.actuator_forces).max() for st in states])
     print(f"subject01_walk1, {len(states)} frames at {a.rate:g} Hz ({a.cutoff:g} Hz smoothing), "
-          f"static optimization; largest actuator (reserve/residual) {acts.max():.1f}"
-          + (f"; closure {closure:.2e} N" if closure is not None else ""))
+          f"static optimization; largest reserve or residual {acts.max():.1f} N·m or N"
+          f"; largest closure error {closure:.2e} N")
     fs = check(s, "r")
     for f in fs:
         print("  " + f.line())
     print(f"  {sum(bool(f.met) for f in fs)} of {len(fs)} met ({time.time() - t_start:.0f} s)")
     # mid-stance (CTO→HO) inside CMC's window, with SO's forces and with CMC's own
     ev = stances(s, "r")[0]
-    from gait_support.compare_contact import opensim_trial
     m2, cmc_states = opensim_trial()
     d2 = Decomposer(m2)
     s2 = collect(d2.decompose(st) for st in cmc_states)
