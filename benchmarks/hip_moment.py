@@ -49,7 +49,7 @@ def build(a):
         from gait_support.model import load_model
         model = load_model("default")
         return model, list(bag.read_states("bags/normal_walk.mcap")), WalkParameters()
-    model = model_variant(a.heel_back)
+    model = model_variant(a.heel_back, a.mtp_down)
     p, _ = walk_params(a)
     states = simulate_walk(model, params=p, design=WalkDesign(model, p).build())
     return model, states, p
@@ -149,6 +149,7 @@ def main():
     ap.add_argument("--construction", default="kinematics", choices=("grf", "kinematics"))
     ap.add_argument("--join", default="spline")
     ap.add_argument("--heel-back", type=float, default=0.0)
+    ap.add_argument("--mtp-down", type=float, default=0.0)
     ap.add_argument("--cutoff", type=float, default=3.5)
     ap.add_argument("--order", type=int, default=3)
     ap.add_argument("--intervals", type=int, default=40)

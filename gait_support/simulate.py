@@ -490,6 +490,15 @@ def _smoothstep(x):
 
 
 
+def _quintic_hermite(y0, y1):
+    """Coefficients (ascending) of the quintic on [0, 1] with value, first and second
+    derivatives y0 at 0 and y1 at 1."""
+    a0, a1, a2 = y0[0], y0[1], 0.5 * y0[2]
+    A = np.array([[1.0, 1.0, 1.0], [3.0, 4.0, 5.0], [6.0, 12.0, 20.0]])
+    b = np.array([y1[0] - a0 - a1 - a2, y1[1] - a1 - 2 * a2, y1[2] - 2 * a2])
+    return [a0, a1, a2, *np.linalg.solve(A, b)]
+
+
 def _poly_eval(c, s):
     return sum(c[k] * s ** k for k in range(6))
 
@@ -715,6 +724,15 @@ class WalkParameters:
     trunk_lean: float = 0.0  # deg of constant forward lean of the torso (lumbar flexion)
     height_harmonics: int = 0  # keep the pelvis height's first n harmonics of the cycle (0: all)
     height_drop: float = 0.0  # m, the pelvis lowered by this (reach margin for a filtered height)
+    # pre-swing foot pitch (kinematics construction, heel_rise_span 0): from phase
+    # preswing_start (0: off) to toe off the hindfoot's pitch is the quintic that leaves the
+    # floored normative pitch there with its value, rate and acceleration (C²) and reaches toe off
+    # at preswing_pitch deg of heel rise, rising at preswing_rate deg/s with preswing_acc deg/s²:
+    # a push-off that keeps its rate through toe off (the floor then only in swing)
+    preswing_start: float = 0.0
+    preswing_pitch: float = 50.0  # deg
+    preswing_rate: float = 400.0  # deg/s
+    preswing_acc: float = 0.0  # deg/s²
     com_harmonics: int = 0  # the COM height kept to its first n harmonics by small pelvis
     #                         corrections (the swing legs' joins taken out of the GRF; 0: off)
 
@@ -1131,12 +1149,40 @@ class WalkDesign:
             # heel_rise_span after heel off (past toe off: the pitch rate is small at toe off)
             x = (ph - p.heel_off) / p.heel_rise_span
             return -np.deg2rad(p.max_heel_rise) * _smoothstep(x), "met"
+        if p.preswing_start and ph >= p.preswing_start:
+            x = (ph - p.preswing_start) / (p.stance - p.preswing_start)
+            return float(_poly_eval(self._preswing_coeffs(s), x)), "met"
         th = -eps * np.logaddexp(0.0, -th / eps)  # smooth min(θ, 0): the forefoot rocker lifts the heel
         # the heel rises at most max_heel_rise (smooth floor)
         lo, e2 = -np.deg2rad(p.max_heel_rise), np.deg2rad(p.heel_rise_softness)
         th = lo + e2 * np.logaddexp(0.0, (th - lo) / e2)
         th -= lo + e2 * np.logaddexp(0.0, -lo / e2)  # (zero stays zero)
         return th * _smoothstep((ph - p.heel_off) / (p.stance - p.heel_off)), "met"
+
+    def _preswing_coeffs(self, s):
+        """Quintic (in x = (phase − preswing_start)/(stance − preswing_start)) of the pre-swing
+        pitch of foot s: value, rate, acceleration of the floored normative pitch at x = 0 (central
+        differences) and the designed ones at toe off (x = 1)."""
+        cache = self.__dict__.setdefault("_psw", {})
+        if s not in cache:
+            p, T = self.p, self.T
+            span = p.stance - p.preswing_start
+            off = 0.5 if s == "l" else 0.0
+            t0 = (p.preswing_start + off) * T
+            h = 1e-4 * T
+            start, p.preswing_start = p.preswing_start, 0.0
+            try:
+                f = [self.theta_stance(t0 + j * h, s, 0)[0] for j in (-2, -1, 0, 1, 2)]
+            finally:
+                p.preswing_start = start
+            d1 = (f[0] - 8 * f[1] + 8 * f[3] - f[4]) / (12 * h)
+            d2 = (-f[0] + 16 * f[1] - 30 * f[2] + 16 * f[3] - f[4]) / (12 * h * h)
+            D = span * T  # s per unit x
+            y0 = (f[2], d1 * D, d2 * D * D)
+            y1 = (-np.deg2rad(p.preswing_pitch), -np.deg2rad(p.preswing_rate) * D,
+                  -np.deg2rad(p.preswing_acc) * D * D)
+            cache[s] = _quintic_hermite(y0, y1)
+        return cache[s]
 
     def _theta_n(self, t, s):
         if not hasattr(self, "_thn"):
