@@ -1152,12 +1152,19 @@ class WalkDesign:
         if p.preswing_start and ph >= p.preswing_start:
             x = (ph - p.preswing_start) / (p.stance - p.preswing_start)
             return float(_poly_eval(self._preswing_coeffs(s), x)), "met"
+        return self._floored_pitch(t, s, ph), "met"
+
+    def _floored_pitch(self, t, s, ph):
+        """After heel off: the normative pitch, toe-down only and floored at max_heel_rise."""
+        p = self.p
+        eps = np.deg2rad(1.0)
+        th = self._theta_n(t, s)
         th = -eps * np.logaddexp(0.0, -th / eps)  # smooth min(θ, 0): the forefoot rocker lifts the heel
         # the heel rises at most max_heel_rise (smooth floor)
         lo, e2 = -np.deg2rad(p.max_heel_rise), np.deg2rad(p.heel_rise_softness)
         th = lo + e2 * np.logaddexp(0.0, (th - lo) / e2)
         th -= lo + e2 * np.logaddexp(0.0, -lo / e2)  # (zero stays zero)
-        return th * _smoothstep((ph - p.heel_off) / (p.stance - p.heel_off)), "met"
+        return th * _smoothstep((ph - p.heel_off) / (p.stance - p.heel_off))
 
     def _preswing_coeffs(self, s):
         """Quintic (in x = (phase − preswing_start)/(stance − preswing_start)) of the pre-swing
@@ -1170,11 +1177,8 @@ class WalkDesign:
             off = 0.5 if s == "l" else 0.0
             t0 = (p.preswing_start + off) * T
             h = 1e-4 * T
-            start, p.preswing_start = p.preswing_start, 0.0
-            try:
-                f = [self.theta_stance(t0 + j * h, s, 0)[0] for j in (-2, -1, 0, 1, 2)]
-            finally:
-                p.preswing_start = start
+            f = [self._floored_pitch(t0 + j * h, s, self.phase(t0 + j * h, s))
+                 for j in (-2, -1, 0, 1, 2)]
             d1 = (f[0] - 8 * f[1] + 8 * f[3] - f[4]) / (12 * h)
             d2 = (-f[0] + 16 * f[1] - 30 * f[2] + 16 * f[3] - f[4]) / (12 * h * h)
             D = span * T  # s per unit x
