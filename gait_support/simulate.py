@@ -267,6 +267,18 @@ is small in the crouched mid-stance; the former walk missed it at 100.3 %). Not 
   drop 4 mm, knee_loading_extra −4.5, pelvis_tilt_offset −1, foot_flat 0.07, heel_rocker_lead
   0.06), misses the first peak (GMAX ~0 there), with the contralateral share at the 15 % limit
   and a 538 N m mtp reserve at toe off (bundled 42); not kept.
+* *A designed pre-swing (issue 9; ``preswing_start``, ``preswing_pitch``, ``preswing_rate``,
+  ``preswing_acc``; off by default, bundled walk unchanged).* From ``preswing_start`` to toe off
+  the hindfoot's pitch is a quintic that leaves the floored normative pitch C² and reaches toe off
+  at a designed heel rise, rate and acceleration (with the met-line pivot alone the ankle passes
+  over the top of its arc near 50–60° of pitch and the leg decelerates into toe off whatever the
+  pitch). With the toe rocker on the best kinematics-first variant (MTP 2 cm lower, ``met_off``
+  0.555, ``toe_rise`` 35° over 0.15, pre-swing 0.5 / 45° / 300°/s / 2000°/s²): the trailing hip
+  leaves stance flexing at 70°/s, the stance hip's moment is extensor from 4 to 38 % of the cycle,
+  residuals 0.27 % BW, mtp reserve 189 N m — but 8 of 10: gluteus maximus gives 0 at the first
+  peak (the stance hip's internal-rotation and abduction demand as the other foot leaves; GMAX is
+  an external rotator here) and mid-stance goes to the vasti (GMED 0.21 < VAS 0.28 BW). Numbers in
+  bags/README.md; not kept.
 
 Tried and rejected (each a full simulate + decompose + check; numbers are the right foot).
 This version (1.1 m/s, strength-weighted unless stated): the speeds above; a 1.2 s cycle at 1.1 and
