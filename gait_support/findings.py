@@ -37,7 +37,14 @@ def _events_of(s: Series, foot: str):
 def check(s: Series, foot: str = "r") -> list[Finding]:
     ev = _events_of(s, foot)
     if ev is None:
-        return [Finding("a complete stance (HS, CTO, HO, TO) of the foot", "none found", False)]
+        other = "l" if foot == "r" else "r"
+        seen = sorted({e for evs in s.events for e in evs if e.endswith(("_" + foot, "_" + other))})
+        why = f"none found (events in the trial: {', '.join(seen) or 'none'})"
+        if f"HS_{foot}" in seen and f"TO_{foot}" in seen and f"HO_{foot}" not in seen:
+            why += ("; no heel off: the contact is one force per foot (force plates), so heel and "
+                    "forefoot loads are not told apart — decompose with contact points (the seed's "
+                    "model; benchmarks/findings_opensim.py splits the plates over five points)")
+        return [Finding("a complete stance (HS, CTO, HO, TO) of the foot", why, False)]
     bw = s.layout.body_weight
     other = "l" if foot == "r" else "r"
     t = s.time

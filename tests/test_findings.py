@@ -172,3 +172,20 @@ def test_contralateral_statement_counts_the_other_legs_muscles_not_sided_trunk_m
     f = next(f for f in check(s, "r") if f.statement.startswith("Contralateral"))
     assert f.met, f.line()
     assert "max 5%" in f.value and "GMEDA_l" in f.value, f.value
+
+
+def test_a_force_plate_trial_without_heel_off_says_why_no_stance_is_checked():
+    """A recorded trial decomposed with one contact per foot has HS and TO events only: the check
+    must say so (and what to do), not just "none found"."""
+    from gait_support.decomposition import Layout
+    from gait_support.summary import Series
+    lay = Layout(model="m", body_weight=700.0, names=("vas_r",), kinds=("muscle",),
+                 groups=("VAS",), sides=("r",))
+    n = 20
+    ev = [()] * n
+    ev[0], ev[5], ev[18] = ("HS_r",), ("TO_l",), ("TO_r",)
+    z = np.zeros((n, 1))
+    s = Series(lay, np.arange(n) * 0.05, z, z, z, z, z, np.zeros((n, 3)), np.zeros(n), ev)
+    (f,) = check(s, "r")
+    assert not f.met
+    assert "HS_r, TO_l, TO_r" in f.value and "no heel off" in f.value, f.value
