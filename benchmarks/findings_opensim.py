@@ -9,7 +9,7 @@ CMC's reserve and residual actuators take what the muscles cannot), since OpenSi
 cover only 0.83–1.19 s. Contact: the seed's model (a), five points per foot placed from the
 trial's COP path and the measured load split over them reproducing the COP
 (``compare_contact.gait2354_contacts`` / ``split_foot_load``); points above 1 % BW are held.
-The right foot's stance (HS 0.62 s, TO 1.43 s at the 1 % BW threshold) is checked by
+The right foot's stance (HS 0.615 s, TO 1.42 s at the 1 % BW threshold) is checked by
 ``gait_support.findings``:
 
     .venv/bin/python benchmarks/findings_opensim.py [--rate 200] [--cutoff 6] [--csv out.csv]
