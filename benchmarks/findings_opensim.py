@@ -8,7 +8,8 @@ force plates, and muscle forces by static optimization (``gait_support.static_op
 CMC's reserve and residual actuators take what the muscles cannot), since OpenSim's CMC forces
 cover only 0.83–1.19 s. Contact: the seed's model (a), five points per foot placed from the
 trial's COP path and the measured load split over them reproducing the COP
-(``compare_contact.gait2354_contacts`` / ``split_foot_load``); points above 1 % BW are held.
+(``compare_contact.plate_contacts`` / ``split_states``, what ``gait-support import-opensim
+--contact points`` does); points above 1 % BW are held.
 The right foot's stance (HS 0.615 s, TO 1.42 s at the 1 % BW threshold) is checked by
 ``gait_support.findings``:
 
@@ -21,50 +22,27 @@ from pathlib import Path
 
 import numpy as np
 
-from gait_support.compare_contact import gait2354_contacts, opensim_trial, split_foot_load
+from gait_support.compare_contact import opensim_trial, plate_contacts, split_states
 from gait_support.compare_opensim import load_model
 from gait_support.decomposition import Decomposer
 from gait_support.findings import check
-from gait_support.opensim_data import read_external_loads, read_kinematics
 from gait_support.opensim_iaa import Trial
+from gait_support.opensim_import import import_trial
 from gait_support.opensim_model import with_contacts
-from gait_support.state import GaitState
 from gait_support.static_optimization import StaticOptimizer
 from gait_support.summary import MAJOR, collect, stances
 
 
 def trial_states(rate: float, cutoff: float, t0: float = 0.45, t1: float = 1.55):
-    import pinocchio as pin
+    """(model with contact points and CMC's reserve actuators, per-point GaitStates) — what
+    ``gait-support import-opensim --contact points --rate R`` writes."""
     trial = Trial.subject01()
-    base = load_model(trial)
-    model = with_contacts(base, gait2354_contacts(base, trial))
+    model = load_model(trial)  # with CMC's residual and reserve actuators
     ik = Path(trial.grf_xml).parent / "subject01_walk1_ik.mot"
-    times = np.arange(t0, t1 + 1e-9, 1.0 / rate)
-    kin = read_kinematics(ik, model, cutoff_hz=cutoff).at(times)
-    loads = read_external_loads(trial.grf_xml).at(times)
-    feet_f = {s: loads.foot(s) for s in ("r", "l")}
-    pm, data = model.pin_model, model.pin_model.createData()
-    joints = [model.bodies[c.body].joint_id for c in model.contacts]
-    local = [model.bodies[c.body].placement.act(np.asarray(c.location, float))
-             for c in model.contacts]
-    feet = np.array([c.foot for c in model.contacts])
-    out = []
-    for i, t in enumerate(times):
-        qf, _, _, _ = model.coordinate_map.full(kin.q[i], kin.qd[i])
-        pin.forwardKinematics(pm, data, qf)
-        P = np.array([data.oMi[int(j)].act(p) for j, p in zip(joints, local)])
-        F = np.zeros((len(P), 3))
-        for s in ("r", "l"):
-            sel = np.nonzero(feet == s)[0]
-            F[sel] = split_foot_load(P[sel], feet_f[s].force[i], feet_f[s].point[i])
-        out.append(GaitState(
-            time=float(t), coordinate_names=model.coordinates, q=kin.q[i], qd=kin.qd[i],
-            qdd=kin.qdd[i], muscle_names=model.muscle_names,
-            muscle_forces=np.zeros(len(model.muscles)), actuator_names=model.actuator_names,
-            actuator_forces=np.zeros(len(model.actuators)), contact_names=model.contact_names,
-            contact_feet=tuple(feet), contact_positions=P, contact_forces=F, model=model.name,
-            body_weight=model.body_weight))
-    return model, out
+    _, states = import_trial(trial.model, ik, grf=trial.grf_xml, start=t0, end=t1, rate=rate,
+                             cutoff_hz=cutoff)
+    model = with_contacts(model, plate_contacts(model, states))
+    return model, split_states(model, states)
 
 
 def main():

@@ -320,13 +320,15 @@ class Options:
     """What the decomposition of a bag depends on besides its states."""
     model: str = "default"
     actuators: str | None = None
+    contacts: str | None = None  # a contacts file (model.read_contacts)
     threshold_bw: float = 0.01
     regularization: float = 0.0
     contact_model: str = "points"
 
     def decomposer(self) -> Decomposer:
         from .multi import get_model
-        return Decomposer(get_model(self.model, self.actuators), threshold_bw=self.threshold_bw,
+        return Decomposer(get_model(self.model, self.actuators, self.contacts),
+                          threshold_bw=self.threshold_bw,
                           regularization=self.regularization, contact_model=self.contact_model)
 
 
@@ -520,7 +522,7 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
     from .multi import get_model
 
     stats = BatchStats()
-    get_model(options.model, options.actuators)  # errors before the workers; forked, they share it
+    get_model(options.model, options.actuators, options.contacts)  # errors before the workers; forked, they share it
     runner = reader = None
     # opened in the serial run's order (the same files when the input cannot be read)
     out = bag.BagWriter(output_path)

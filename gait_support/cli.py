@@ -60,7 +60,8 @@ def cmd_decompose(a) -> int:
 
     if processes < 0:
         raise UserError(f"--processes {processes}: must be 0 (one per core) or more")
-    opts = Options(model=a.model, actuators=a.actuators, threshold_bw=a.threshold_bw,
+    opts = Options(model=a.model, actuators=a.actuators, contacts=a.contacts,
+                   threshold_bw=a.threshold_bw,
                    regularization=a.regularization, contact_model=a.contact_model)
     prog = Progress(f"decompose {a.input}")
 
@@ -175,6 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--model", default="default", help="'default' or an .osim file")
     d.add_argument("--actuators", help="with an .osim model: its CMC actuators (a *_CMC_Actuators"
                    ".xml or Actuation_force.sto) for the residuals and reserves of the states")
+    d.add_argument("--contacts", help="a contacts file (JSON, e.g. from import-opensim "
+                   "--contact points): the model's contact points")
     d.add_argument("--threshold-bw", type=float, default=0.01,
                    help="enforce contact points whose vertical force exceeds this × BW (seed: 0.01)")
     d.add_argument("--regularization", type=float, default=0.0,
@@ -222,6 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--end", type=float, help="s")
     im.add_argument("--rate", type=float, help="resample to this rate (Hz)")
     im.add_argument("--output", "-o", required=True, help="MCAP of GaitState to write")
+    im.add_argument("--contact", default="foot", choices=("foot", "points"),
+                    help="foot: one load per foot at the COP (the force plates as they are); "
+                    "points: five contact points per foot placed from the trial's own COP path and "
+                    "each plate's load split over them (the seed's contact model; writes the points "
+                    "to --contacts-out for decompose/estimate-forces --contacts)")
+    im.add_argument("--contacts-out", help="with --contact points: the contacts file to write "
+                    "(default: OUTPUT with .contacts.json)")
     im.set_defaults(func=lambda a: __import__("gait_support.opensim_import",
                                               fromlist=["main_import"]).main_import(a))
 
@@ -230,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("input", help="MCAP of GaitState (kinematics and contact loads)")
     so.add_argument("--model", default="default", help="'default' or an .osim file")
     so.add_argument("--actuators", help="with an .osim model: its CMC actuators (reserves)")
+    so.add_argument("--contacts", help="a contacts file (JSON): the model's contact points")
     so.add_argument("--output", "-o", required=True, help="MCAP of GaitState with forces")
     so.set_defaults(func=lambda a: __import__("gait_support.static_optimization",
                                               fromlist=["main_estimate"]).main_estimate(a))

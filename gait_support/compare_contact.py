@@ -37,38 +37,76 @@ OTHER_GROUPS = ("CONTRA", "GRAVITY", "VELOCITY", "LIG", "INERTIAL", "CONTACT", "
 # The OpenSim trial with contact points
 # --------------------------------------------------------------------------------------------
 def gait2354_contacts(model, trial) -> list:
-    """Five contact points per foot on a gait2354-type model, placed from the trial itself.
-
-    From the right foot's complete stance in the IK window (0.4–1.6 s), with the COP expressed in
-    the calcaneus frame: the sole plane y_s (median COP height over the loaded frames), the heel
-    (the COP at heel strike, moved 1 cm forward), the metatarsal heads at 0.9 × the mtp joint's x
-    (medial 1 cm ahead and 3 cm medial of the COP line there, lateral 3 cm behind and 3 cm
-    lateral), the toe 6 cm ahead of the mtp joint on the toes' sole. Heel points ±2 cm about the
-    COP line. The left foot mirrors the right (z → −z; OpenSim's z is to the right)."""
-    import pinocchio as pin
-    from .model import ContactPoint
+    """Five contact points per foot for the OpenSim trial, from its IK window (0.4–1.6 s) and
+    force plates (:func:`place_contacts`)."""
     from .opensim_data import read_external_loads, read_kinematics
     ik = Path(trial.grf_xml).parent / "subject01_walk1_ik.mot"
     kin = read_kinematics(ik, model)
     loads = read_external_loads(trial.grf_xml).at(kin.times)
     f = loads.foot("r")
+    return place_contacts(model, kin.times, kin.q, kin.qd, f.force, f.point)
+
+
+def plate_contacts(model, states, source: str = "the trial") -> list:
+    """Five contact points per foot (:func:`place_contacts`) from recorded states with one load
+    per foot (force plates: ``foot_forces``, ``foot_cops``), placed from the right foot's COP."""
+    from .errors import InputError
+    t, q, qd, F, P = [], [], [], [], []
+    for st in states:
+        if "r" not in st.foot_names:
+            raise InputError(f"{source}: foot_names: no right-foot load at t = {st.time:g} s "
+                             f"(the contact points are placed from the right foot's COP)")
+        k = st.foot_names.index("r")
+        qmap = [st.coordinate_names.index(c) for c in model.coordinates]
+        t.append(st.time)
+        q.append(np.asarray(st.q)[qmap])
+        qd.append(np.asarray(st.qd)[qmap])
+        F.append(st.foot_forces[k])
+        P.append(st.foot_cops[k])
+    return place_contacts(model, np.array(t), np.array(q), np.array(qd), np.array(F), np.array(P),
+                          source)
+
+
+def place_contacts(model, times, q, qd, force_r, cop_r, source: str = "the trial") -> list:
+    """Five contact points per foot on an OpenSim-type model (bodies calcn_r/l, toes_r/l; Y up in
+    the body frames), placed from the right foot's longest stance (vertical load > 15 N) in the
+    frames given (times, q, q̇ per frame; the right foot's force and COP in the world, z up):
+
+    with the COP expressed in the calcaneus frame, the sole plane y_s (median COP height over the
+    frames above 0.5 BW), the heel (the mean COP of the stance's first 45 ms, moved 1 cm forward), the metatarsal
+    heads at 0.9 × the mtp joint's x (medial 1 cm ahead and 3 cm medial of the COP line there,
+    lateral 3 cm behind and 3 cm lateral), the toe 6 cm ahead of the mtp joint on the toes' sole.
+    Heel points ±2 cm about the COP line. The left foot mirrors the right (z → −z; OpenSim's z is
+    to the right)."""
+    import pinocchio as pin
+    from .errors import InputError
+    from .model import ContactPoint
+    for b in ("calcn_r", "toes_r", "calcn_l", "toes_l"):
+        if b not in model.bodies:
+            raise InputError(f"{model.name}: bodies: no {b} (five contact points per foot need "
+                             f"calcn_r/l and toes_r/l)")
     pm, data = model.pin_model, model.pin_model.createData()
     cal, toe = model.bodies["calcn_r"], model.bodies["toes_r"]
-    on = np.nonzero(f.force[:, 2] > 15.0)[0]
+    on = np.nonzero(force_r[:, 2] > 15.0)[0]
+    if len(on) < 3:
+        raise InputError(f"{source}: foot_forces: the right foot is loaded (> 15 N) in "
+                         f"{len(on)} frames; its stance places the contact points")
     segs = [s for s in np.split(on, np.nonzero(np.diff(on) > 1)[0] + 1) if len(s)]
     stance = max(segs, key=len)
     cops, x_mtp = [], None
     for i in stance:
-        qf, _, _, _ = model.coordinate_map.full(kin.q[i], kin.qd[i])
+        qf, _, _, _ = model.coordinate_map.full(q[i], qd[i])
         pin.forwardKinematics(pm, data, qf)
         Xc = data.oMi[cal.joint_id] * cal.placement
         Xt = data.oMi[toe.joint_id] * toe.placement
-        cops.append(Xc.inverse().act(f.point[i]))
+        cops.append(Xc.inverse().act(cop_r[i]))
         x_mtp = (Xc.inverse() * Xt).translation
     cops = np.array(cops)
-    fz = f.force[stance, 2]
-    y_s = float(np.median(cops[fz > 0.5 * model.body_weight, 1]))
-    heel = cops[:3].mean(axis=0)
+    fz = force_r[stance, 2]
+    heavy = fz > 0.5 * model.body_weight
+    y_s = float(np.median(cops[heavy if heavy.any() else slice(None), 1]))
+    ts = np.asarray(times, float)[stance]
+    heel = cops[ts < ts[0] + 0.045].mean(axis=0)  # (60 Hz: the first 3 frames)
     xm = 0.9 * float(x_mtp[0])
     zm = float(cops[np.argmin(np.abs(cops[:, 0] - xm)), 2])
     pts_r = [("heel_med", "calcn", "heel", (heel[0] + 0.01, y_s, heel[2] - 0.02)),
@@ -115,23 +153,34 @@ def split_foot_load(points_world: np.ndarray, force: np.ndarray, cop: np.ndarray
 
 def opensim_trial(trial=None, kinematics: str = "cmc"):
     """(model with contact points, GaitStates with per-point contact) for the OpenSim trial."""
-    import pinocchio as pin
     from .compare_opensim import load_model, trial_states
     from .opensim_iaa import Trial
     from .opensim_model import with_contacts
-    from .state import GaitState
     trial = trial or Trial.subject01()
     base = load_model(trial)
     model = with_contacts(base, gait2354_contacts(base, trial))
     _, fstates, _ = trial_states(trial, base, kinematics=kinematics)
+    return model, split_states(model, fstates)
+
+
+def split_states(model, states) -> list:
+    """States with one load per foot (force plates) → the same states with per-point contact on
+    ``model``'s contact points: each foot's load split over them by :func:`split_foot_load`."""
+    import pinocchio as pin
+    from .state import GaitState
     pm, data = model.pin_model, model.pin_model.createData()
     joints = np.array([model.bodies[c.body].joint_id for c in model.contacts])
     local = [model.bodies[c.body].placement.act(np.asarray(c.location, float))
              for c in model.contacts]
     feet = np.array([c.foot for c in model.contacts])
+    qmaps = {}
     out = []
-    for st in fstates:
-        qf, _, _, _ = model.coordinate_map.full(st.q, st.qd)
+    for st in states:
+        qmap = qmaps.get(st.coordinate_names)
+        if qmap is None:
+            qmap = qmaps[st.coordinate_names] = [st.coordinate_names.index(c)
+                                                 for c in model.coordinates]
+        qf, _, _, _ = model.coordinate_map.full(np.asarray(st.q)[qmap], np.asarray(st.qd)[qmap])
         pin.forwardKinematics(pm, data, qf)
         P = np.array([data.oMi[int(j)].act(p) for j, p in zip(joints, local)])
         F = np.zeros((len(P), 3))
@@ -144,8 +193,8 @@ def opensim_trial(trial=None, kinematics: str = "cmc"):
             actuator_names=st.actuator_names, actuator_forces=st.actuator_forces,
             contact_names=model.contact_names, contact_feet=tuple(feet),
             contact_positions=P, contact_forces=F, model=model.name,
-            body_weight=model.body_weight))
-    return model, out
+            body_weight=model.body_weight, stamp_ns=st.stamp_ns))
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -419,13 +419,77 @@ class Model:
         return np.zeros(self.n)
 
 
-def load_model(spec: str = "default", actuators=None) -> Model:
+def load_model(spec: str = "default", actuators=None, contacts=None) -> Model:
     """The embedded default model (``"default"``) or an OpenSim model file (``*.osim``), with the
-    residual and reserve actuators of a CMC actuator set or ``Actuation_force.sto`` (``actuators``)."""
+    residual and reserve actuators of a CMC actuator set or ``Actuation_force.sto`` (``actuators``)
+    and, if given, the contact points of a contacts file (``contacts``, :func:`read_contacts`; they
+    replace the model's own)."""
     if spec in ("default", "", None):
         from .default_model import build_default_model
-        return build_default_model()
-    if str(spec).endswith(".osim"):
+        m = build_default_model()
+    elif str(spec).endswith(".osim"):
         from .opensim_model import load_osim
-        return load_osim(spec, actuators=actuators or None)
-    raise ModelError(f"{spec}: unknown model (use 'default' or an .osim file)")
+        m = load_osim(spec, actuators=actuators or None)
+    else:
+        raise ModelError(f"{spec}: unknown model (use 'default' or an .osim file)")
+    if contacts:
+        from .opensim_model import with_contacts
+        m = with_contacts(m, read_contacts(contacts, m))
+    return m
+
+
+CONTACTS_FORMAT = "gait_support.contacts/1"
+
+
+def write_contacts(path, points, note: str = "") -> None:
+    """A contacts file: JSON {"format", "note", "contacts": [{name, foot, body, location, role}]}
+    (locations in m, body frames), as :func:`read_contacts` reads it."""
+    import json
+    doc = {"format": CONTACTS_FORMAT, "note": note,
+           "contacts": [{"name": c.name, "foot": c.foot, "body": c.body,
+                         "location": [float(x) for x in c.location], "role": c.role}
+                        for c in points]}
+    with open(path, "w") as fh:
+        json.dump(doc, fh, indent=1)
+        fh.write("\n")
+
+
+def read_contacts(path, model: "Model | None" = None) -> list:
+    """The contact points of a contacts file (:func:`write_contacts`); errors name the file and
+    the field. With ``model``, every body must be one of its bodies."""
+    import json
+    try:
+        with open(path) as fh:
+            doc = json.load(fh)
+    except OSError as e:
+        raise ModelError(f"{path}: cannot read the contacts file: {e.strerror or e}") from None
+    except ValueError as e:
+        raise ModelError(f"{path}: not JSON: {e}") from None
+    if not isinstance(doc, dict) or doc.get("format") != CONTACTS_FORMAT:
+        raise ModelError(f"{path}: format: not {CONTACTS_FORMAT!r}")
+    items = doc.get("contacts")
+    if not isinstance(items, list) or not items:
+        raise ModelError(f"{path}: contacts: a non-empty list of points is needed")
+    out = []
+    for i, c in enumerate(items):
+        where = f"{path}: contacts[{i}]"
+        if not isinstance(c, dict):
+            raise ModelError(f"{where}: an object with name, foot, body, location, role is needed")
+        for key in ("name", "foot", "body", "location", "role"):
+            if key not in c:
+                raise ModelError(f"{where}: {key}: missing")
+        try:
+            loc = tuple(float(x) for x in c["location"])
+            pt = ContactPoint(str(c["name"]), str(c["foot"]), str(c["body"]), loc, str(c["role"]))
+        except (TypeError, ValueError):
+            raise ModelError(f"{where}: location: three numbers (m) are needed") from None
+        if len(loc) != 3 or not all(np.isfinite(loc)):
+            raise ModelError(f"{where}: location: three finite numbers (m) are needed")
+        if pt.foot not in ("r", "l"):
+            raise ModelError(f"{where}: foot: {pt.foot!r} is not 'r' or 'l'")
+        if pt.role not in ("heel", "met", "toe"):
+            raise ModelError(f"{where}: role: {pt.role!r} is not heel, met or toe")
+        if model is not None and pt.body not in model.bodies:
+            raise ModelError(f"{where}: body: {pt.body!r} is not a body of {model.name}")
+        out.append(pt)
+    return out

@@ -140,6 +140,7 @@ def expand_inputs(args) -> list[str]:
 def cmd_decompose_many(a) -> int:
     """``gait-support decompose`` with several inputs (the branch cli.cmd_decompose takes)."""
     params = Params(model=a.model, actuators=getattr(a, "actuators", None),
+                    contacts=getattr(a, "contacts", None),
                     threshold_bw=a.threshold_bw, regularization=a.regularization,
                     contact_model=a.contact_model)
     res = run_batch(a.input, a.output, params, csv_dir=a.csv, summary=a.summary, force=a.force,
@@ -156,6 +157,7 @@ class Params:
     """What a trial's result depends on besides its input."""
     model: str = "default"
     actuators: str | None = None  # an .osim model's CMC actuators (residuals, reserves)
+    contacts: str | None = None  # a contacts file (model.read_contacts)
     threshold_bw: float = 0.01
     regularization: float = 0.0
     contact_model: str = "points"
@@ -165,6 +167,8 @@ class Params:
         d = asdict(self)
         d["gait_support"] = __version__
         d["model_file"] = list(_model_key(self.model)[1:])
+        if self.contacts:
+            d["contacts_file"] = list(_model_key(self.contacts)[1:])
         return json.loads(json.dumps(d))  # as it reads back from the sidecar
 
 
@@ -365,15 +369,15 @@ def _model_key(spec: str) -> tuple:
         return (p,)
 
 
-def get_model(spec: str, actuators: str | None = None):
+def get_model(spec: str, actuators: str | None = None, contacts: str | None = None):
     """The model of ``spec``, built once per process (per worker) and kept."""
     global MODEL_BUILDS
-    key = (_model_key(spec), actuators)
+    key = (_model_key(spec), actuators, _model_key(contacts) if contacts else None)
     with _MODEL_LOCK:
         m = _MODELS.get(key)
         if m is None:
             from .model import load_model
-            m = load_model(spec, actuators)
+            m = load_model(spec, actuators, contacts)
             _MODELS[key] = m
             MODEL_BUILDS += 1
     return m
@@ -423,7 +427,7 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
     from .decomposition import Decomposer
     from .topics import STATE
 
-    model = get_model(params.model, params.actuators)
+    model = get_model(params.model, params.actuators, params.contacts)
     dec = Decomposer(model, threshold_bw=params.threshold_bw,
                      regularization=params.regularization, contact_model=params.contact_model)
     stats = BatchStats()

@@ -111,7 +111,7 @@ def estimate(states, model: Model):
 def main_estimate(a) -> int:
     from . import bag
     from .model import load_model
-    model = load_model(a.model, a.actuators)
+    model = load_model(a.model, a.actuators, getattr(a, "contacts", None))
     n = bag.write_states(a.output, estimate(bag.read_states(a.input), model))
     print(f"{a.output}: muscle forces of {n} states by static optimization "
           f"({len(model.muscles)} muscles, {len(model.actuators)} actuators)")

@@ -105,3 +105,96 @@ def test_opensim_trial(tmp_path):
     assert s["points"]["GRAVITY"].mean() > 3 * s["rolling"]["GRAVITY"].mean()
     rows = {(x.phase, x.group): x for x in r["rows"]}
     assert rows[("all", "GAS")].rms_vs_points["rolling"] > 0.1 * bw
+
+
+# ------------------------------------------------------------------------------------------------
+# import-opensim --contact points: the seed's contact model on a recording, through the CLI
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.skipif(not (DATA / "reference_cmc").is_dir(),
+                    reason=f"shared OpenSim data not found at {DATA}")
+def test_a_recording_imported_with_contact_points_has_the_seeds_events_and_closes(tmp_path,
+                                                                                   capsys):
+    """The plates' loads split over five points per foot reproduce each plate's force and COP;
+    decomposed with those points (``--contacts``) the trial has HS < FF < CTO < HO < TO for the
+    right foot, so every statement of the check is evaluated, and Σ contributions = the measured
+    GRF (static optimization makes the equations of motion hold)."""
+    from gait_support import bag
+    from gait_support.cli import main
+    from gait_support.model import read_contacts
+    from gait_support.opensim_import import import_trial
+    from gait_support.summary import collect, stances
+    from gait_support.findings import check
+    osim, ik = DATA / "subject01_simbody_adjusted.osim", DATA / "subject01_walk1_ik.mot"
+    grf, act = DATA / "subject01_walk1_grf.xml", DATA / "reference_cmc/subject01_walk1_Actuation_force.sto"
+    out = tmp_path / "t.mcap"
+    assert main(["import-opensim", str(osim), "--kinematics", str(ik), "--grf", str(grf),
+                 "--rate", "100", "--contact", "points", "-o", str(out)]) == 0
+    cfile = tmp_path / "t.contacts.json"
+    pts = read_contacts(cfile)
+    assert [p.role for p in pts if p.foot == "r"] == ["heel", "heel", "met", "met", "toe"]
+    # each foot's point forces sum to its plate's force, and reproduce its COP wherever the COP
+    # lies within the hull of the points near the ground (outside it: the nearest attainable)
+    from scipy.spatial import Delaunay
+    _, plates = import_trial(osim, ik, grf=grf, rate=100)
+    states = list(bag.read_states(out))
+    assert len(states) == len(plates)
+    feet = np.array(states[0].contact_feet)
+    inside = 0
+    for st, pl in zip(states, plates):
+        for k, foot in enumerate(pl.foot_names):
+            if pl.foot_forces[k][2] <= 0:
+                continue
+            sel = feet == foot
+            F, P = st.contact_forces[sel], st.contact_positions[sel]
+            np.testing.assert_allclose(F.sum(axis=0), pl.foot_forces[k], atol=1e-9)
+            cand = P[P[:, 2] <= P[:, 2].min() + 0.02, :2]
+            if len(cand) < 3 or Delaunay(cand).find_simplex(pl.foot_cops[k][:2]) < 0:
+                continue
+            inside += 1
+            cop = (F[:, 2] @ P[:, :2]) / F[:, 2].sum()
+            assert np.linalg.norm(cop - pl.foot_cops[k][:2]) < 2e-3, (st.time, foot)
+    assert inside > 50
+    so, sup = tmp_path / "so.mcap", tmp_path / "sup.mcap"
+    common = ["--model", str(osim), "--actuators", str(act), "--contacts", str(cfile)]
+    assert main(["estimate-forces", str(out), "-o", str(so)] + common) == 0
+    assert main(["decompose", str(so), "-o", str(sup)] + common) == 0
+    s = collect(bag.read_support(sup))
+    assert s.closure.max() < 1e-6 * s.layout.body_weight
+    st = stances(s, "r")
+    assert st, s.events
+    ff = [t for t, ev in zip(s.time, s.events) if "FF_r" in ev]
+    assert ff and st[0]["HS"] < ff[0] < st[0]["CTO"] < st[0]["HO"] < st[0]["TO"]
+    assert len(check(s, "r")) == 10
+
+
+def test_a_bad_contacts_file_is_refused_naming_the_file_and_field(tmp_path, capsys):
+    import json
+    from gait_support.cli import main
+    from gait_support.model import CONTACTS_FORMAT, ModelError, read_contacts, load_model
+    good = {"name": "heel_r", "foot": "r", "body": "calcn_r", "location": [0, 0, 0],
+            "role": "heel"}
+    cases = [("not json", "not JSON"),
+             (json.dumps({"format": "x", "contacts": [good]}), "format"),
+             (json.dumps({"format": CONTACTS_FORMAT, "contacts": []}), "contacts"),
+             (json.dumps({"format": CONTACTS_FORMAT, "contacts": [{**good, "location": [0, 0]}]}),
+              "contacts[0]: location"),
+             (json.dumps({"format": CONTACTS_FORMAT, "contacts": [{**good, "role": "ball"}]}),
+              "contacts[0]: role"),
+             (json.dumps({"format": CONTACTS_FORMAT, "contacts": [{**good, "body": "shoe"}]}),
+              "contacts[0]: body"),
+             (json.dumps({"format": CONTACTS_FORMAT, "contacts": [{"name": "a"}]}),
+              "contacts[0]: foot: missing")]
+    model = load_model("default")
+    for i, (text, field) in enumerate(cases):
+        p = tmp_path / f"c{i}.json"
+        p.write_text(text)
+        with pytest.raises(ModelError) as e:
+            read_contacts(p, model)
+        assert str(p) in str(e.value) and field in str(e.value), str(e.value)
+    # the CLI: one line naming the file, exit 2, nothing written
+    out = tmp_path / "x.mcap"
+    walk = Path(__file__).resolve().parents[1] / "bags" / "normal_walk.mcap"
+    assert main(["decompose", str(walk), "-o", str(out), "--contacts",
+                 str(tmp_path / "missing.json")]) == 2
+    err = capsys.readouterr().err
+    assert "missing.json" in err and "contacts file" in err
