@@ -38,7 +38,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -785,8 +785,12 @@ def run_batch(inputs, output, params: Params | None = None, *, csv_dir=None, sum
     if params.model not in ("default", "", None) and str(params.model).endswith(".osim"):
         if not Path(params.model).is_file():
             raise BatchError(f"--model {params.model}: no such file")
-        params = Params(str(Path(params.model).absolute()), params.threshold_bw,
-                        params.regularization, params.contact_model)
+        params = replace(params, model=str(Path(params.model).absolute()))
+    for opt, path in (("actuators", params.actuators), ("contacts", params.contacts)):
+        if path:  # (the workers may run elsewhere: absolute paths; a missing file named here)
+            if not Path(path).is_file():
+                raise BatchError(f"--{opt} {path}: no such file")
+            params = replace(params, **{opt: str(Path(path).absolute())})
     names = list(inputs) if isinstance(inputs, (list, tuple)) else [inputs]
     trials = plan(expand_inputs(names), out_dir, csv_dir)
     if not trials:

@@ -686,3 +686,37 @@ def test_the_summary_keeps_only_the_frames_its_peaks_need():
     full, kept = summary.peak_table(summary.collect(frames)), summary.peak_table(
         summary.collect(keep.frames))
     assert kept and kept == full
+
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared/data/opensim_gait2354"
+
+
+@pytest.mark.skipif(not (SHARED / "reference_cmc").is_dir(),
+                    reason=f"shared OpenSim data not found at {SHARED}")
+def test_a_batch_with_an_osim_model_keeps_its_actuators_and_contacts(tmp_path, capsys):
+    """Several inputs with ``--model X.osim --actuators … --contacts …``: every trial decomposes
+    (the batch used to rebuild its parameters positionally, so the actuators file became the
+    threshold, 0.01, and every trial failed with "'float' object is not iterable")."""
+    from gait_support.compare_contact import plate_contacts, split_states
+    from gait_support.model import write_contacts
+    from gait_support.opensim_import import import_trial
+    from gait_support.opensim_model import with_contacts
+    osim = SHARED / "subject01_simbody_adjusted.osim"
+    act = SHARED / "reference_cmc/subject01_walk1_Actuation_force.sto"
+    model, states = import_trial(osim, SHARED / "subject01_walk1_ik.mot",
+                                 forces=act, grf=SHARED / "subject01_walk1_grf.xml")
+    inp = tmp_path / "in"
+    inp.mkdir()
+    bag.write_states(inp / "plates.mcap", states)  # one load per foot
+    pts = plate_contacts(model, states)
+    write_contacts(tmp_path / "c.json", pts)
+    bag.write_states(inp / "points.mcap", split_states(with_contacts(model, pts), states))
+    out = tmp_path / "out"
+    rc = cli_main(["decompose", str(inp / "plates.mcap"), str(inp / "points.mcap"), "-o", str(out),
+                   "--model", str(osim), "--actuators", str(act), "--contacts",
+                   str(tmp_path / "c.json"), "--workers", "1"])
+    printed = capsys.readouterr()
+    assert rc == 0, printed.out + printed.err
+    rows = {Path(r["input"]).stem: r for r in multi.read_summary(out / "summary.csv")}
+    assert {k: r["status"] for k, r in rows.items()} == {"plates": "done", "points": "done"}
+    assert all(int(r["frames"]) == len(states) for r in rows.values())
