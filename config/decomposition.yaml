@@ -3,6 +3,8 @@
   ros__parameters:
     model: "default"         # "default" (embedded 23-DOF, 54-muscle model) or an .osim path
     actuators: ""            # with an .osim model: CMC actuators (.xml) or Actuation_force.sto
+    contacts: ""             # a contacts file (JSON, from import-opensim --contact points): the
+                             # model's contact points
     contact_model: "points"  # points (seed: spring points > threshold held still) | rolling
                              # (OpenSim IAA: rolling contact at the COP) | weld (hindfoot in foot-flat)
     threshold_bw: 0.01       # enforce contact points whose vertical force exceeds this × body weight

@@ -97,7 +97,7 @@ def cmd_run(a) -> int:
     out = Path(a.output)
     r = run_graph(a.bag, out, model=a.model, rate=a.rate, rrd=not a.no_rrd,
                   rerun_connect=a.rerun_connect, contact_model=a.contact_model,
-                  actuators=a.actuators,
+                  actuators=a.actuators, contacts=a.contacts,
                   domain_id=a.domain_id, loop=a.loop, quiet=a.quiet)
     bad = {k: v for k, v in r.codes.items() if v not in (0,)}
     print(f"{r.mcap}: {r.states} states replayed; exit codes {r.codes}")
@@ -204,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="folder for support.mcap, support.rrd, summary.png")
         r.add_argument("--model", default="default", help="'default' or an .osim file")
         r.add_argument("--actuators", help="with an .osim model: its CMC actuators (reserves)")
+        r.add_argument("--contacts", help="a contacts file (JSON): the model's contact points")
         r.add_argument("--rate", type=float, default=1.0, help="factor on the recorded rate")
         r.add_argument("--loop", action="store_true", help="replay until Ctrl-C")
         r.add_argument("--contact-model", default="points", choices=("points", "rolling", "weld"))

@@ -92,7 +92,12 @@ def place_contacts(model, times, q, qd, force_r, cop_r, source: str = "the trial
         raise InputError(f"{source}: foot_forces: the right foot is loaded (> 15 N) in "
                          f"{len(on)} frames; its stance places the contact points")
     segs = [s for s in np.split(on, np.nonzero(np.diff(on) > 1)[0] + 1) if len(s)]
+    segs = [s for s in segs if s[0] > 0] or segs  # (a stance whose heel strike is in the frames)
     stance = max(segs, key=len)
+    if stance[0] == 0:
+        raise InputError(f"{source}: the right foot is loaded from the first frame (t = "
+                         f"{float(times[0]):g} s): the heel points are placed from its heel "
+                         f"strike, which is not in the trial; import a window that holds one")
     cops, x_mtp = [], None
     for i in stance:
         qf, _, _, _ = model.coordinate_map.full(q[i], qd[i])

@@ -71,7 +71,7 @@ def _cmd(module: str, params: dict) -> list[str]:
 
 def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_connect="",
               contact_model="points", domain_id=None, loop=False, timeout_s=None, actuators=None,
-              quiet=False, drain_s=10.0) -> RunResult:
+              contacts=None, quiet=False, drain_s=10.0) -> RunResult:
     """Run the graph on a bag; returns when every node has exited.
 
     ``drain_s``: once the replay has exited, the others get this long to finish by themselves
@@ -98,6 +98,8 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                                   "rerun_connect": rerun_connect, "stop_after": stop,
                                   "model": model}),
         "decomposition": _cmd("decomposition", {"model": model, "actuators": actuators or "",
+                                                "contacts": str(Path(contacts).resolve())
+                                                if contacts else "",
                                                 "contact_model": contact_model,
                                                 "stop_after": stop}),
         "replay": _cmd("replay", {"bag": str(bag_path.resolve()), "rate": rate, "loop": loop,

@@ -198,3 +198,20 @@ def test_a_bad_contacts_file_is_refused_naming_the_file_and_field(tmp_path, caps
                  str(tmp_path / "missing.json")]) == 2
     err = capsys.readouterr().err
     assert "missing.json" in err and "contacts file" in err
+
+
+@pytest.mark.skipif(not (DATA / "reference_cmc").is_dir(),
+                    reason=f"shared OpenSim data not found at {DATA}")
+def test_contact_points_are_not_placed_from_a_window_without_a_heel_strike():
+    """CMC's window (0.83–1.19 s) is right single support: the heel points would be placed from a
+    mid-stance COP, so the placement is refused, naming the input and the time."""
+    from gait_support.compare_contact import plate_contacts
+    from gait_support.errors import InputError
+    from gait_support.opensim_import import import_trial
+    act = DATA / "reference_cmc/subject01_walk1_Actuation_force.sto"
+    model, states = import_trial(DATA / "subject01_simbody_adjusted.osim",
+                                 DATA / "subject01_walk1_ik.mot", forces=act,
+                                 grf=DATA / "subject01_walk1_grf.xml")
+    with pytest.raises(InputError, match=r"grf\.xml: the right foot is loaded from the first "
+                                         r"frame \(t = 0\.83"):
+        plate_contacts(model, states, source=str(DATA / "subject01_walk1_grf.xml"))

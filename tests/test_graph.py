@@ -204,3 +204,38 @@ def test_logger_compression_parameter(child_env, tmp_path):
     assert {c.compression for c in summary.chunk_indexes} == {"lz4"}
     with bag.BagReader(out) as r:
         assert sum(1 for _ in r.raw_messages([STATE])) == n
+
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared/data/opensim_gait2354"
+
+
+@pytest.mark.skipif(not (SHARED / "reference_cmc").is_dir(),
+                    reason=f"shared OpenSim data not found at {SHARED}")
+def test_a_recording_with_contact_points_runs_through_the_node_suite(tmp_path):
+    """An OpenSim recording imported with the seed's contact points (``import-opensim --contact
+    points``) replayed through the three processes with ``--model X.osim --actuators …
+    --contacts …``: every state decomposed, equal to the batch tool's, heel off among the events."""
+    from conftest import claim_domain_id
+    from gait_support.cli import main
+    osim = SHARED / "subject01_simbody_adjusted.osim"
+    act = SHARED / "reference_cmc/subject01_walk1_Actuation_force.sto"
+    trial = tmp_path / "t.mcap"
+    # (the whole IK window: CMC's forces cover single support only, without a heel strike)
+    assert main(["import-opensim", str(osim), "--kinematics", str(SHARED / "subject01_walk1_ik.mot"),
+                 "--grf", str(SHARED / "subject01_walk1_grf.xml"), "--contact", "points",
+                 "-o", str(trial)]) == 0
+    contacts = tmp_path / "t.contacts.json"
+    res = run_graph(trial, tmp_path / "out", model=str(osim), actuators=str(act),
+                    contacts=str(contacts), rate=2.0, rrd=False, quiet=True, timeout_s=240,
+                    domain_id=claim_domain_id())
+    assert res.codes == {"replay": 0, "decomposition": 0, "logger": 0}
+    live = {round(msg.trial_time, 6): np.asarray(msg.fz_right)
+            for _, msg, _ in bag.read_messages(res.mcap, [SUPPORT])}
+    assert len(live) == res.states > 0
+    dec = Decomposer(load_model(str(osim), str(act), str(contacts)))
+    events = []
+    for st in bag.read_states(trial):
+        r = dec.decompose(st)
+        np.testing.assert_allclose(live[round(st.time, 6)], r.fz_right, rtol=0, atol=1e-9)
+        events += r.events
+    assert "HO_r" in events

@@ -704,7 +704,7 @@ def test_a_batch_with_an_osim_model_keeps_its_actuators_and_contacts(tmp_path, c
     osim = SHARED / "subject01_simbody_adjusted.osim"
     act = SHARED / "reference_cmc/subject01_walk1_Actuation_force.sto"
     model, states = import_trial(osim, SHARED / "subject01_walk1_ik.mot",
-                                 forces=act, grf=SHARED / "subject01_walk1_grf.xml")
+                                 grf=SHARED / "subject01_walk1_grf.xml")  # (a whole stance)
     inp = tmp_path / "in"
     inp.mkdir()
     bag.write_states(inp / "plates.mcap", states)  # one load per foot

@@ -99,6 +99,7 @@ def _node_class():
             p = self.declare_parameter
             self.model_spec = p("model", "default").value
             self.actuators = p("actuators", "").value  # .osim models: CMC actuator set or .sto
+            self.contacts = p("contacts", "").value  # a contacts file (model.read_contacts)
             self.contact_model = p("contact_model", "points").value
             self.threshold_bw = float(p("threshold_bw", 0.01).value)
             self.regularization = float(p("regularization", 0.0).value)
@@ -110,7 +111,7 @@ def _node_class():
             self._last_group_t = -float("inf")
             self.stop_after = int(p("stop_after", 0).value)  # exit after this many states (0: never)
             self.finished = False  # set by stop_after: run_node ends the loop
-            model = load_model(self.model_spec, self.actuators or None)
+            model = load_model(self.model_spec, self.actuators or None, self.contacts or None)
             self.dec = Decomposer(model, threshold_bw=self.threshold_bw,
                                   regularization=self.regularization,
                                   contact_model=self.contact_model)
