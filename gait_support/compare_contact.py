@@ -52,12 +52,16 @@ def plate_contacts(model, states, source: str = "the trial") -> list:
     per foot (force plates: ``foot_forces``, ``foot_cops``), placed from the right foot's COP."""
     from .errors import InputError
     t, q, qd, F, P = [], [], [], [], []
+    qmaps = {}
     for st in states:
         if "r" not in st.foot_names:
             raise InputError(f"{source}: foot_names: no right-foot load at t = {st.time:g} s "
                              f"(the contact points are placed from the right foot's COP)")
         k = st.foot_names.index("r")
-        qmap = [st.coordinate_names.index(c) for c in model.coordinates]
+        qmap = qmaps.get(st.coordinate_names)
+        if qmap is None:
+            qmap = qmaps[st.coordinate_names] = [st.coordinate_names.index(c)
+                                                 for c in model.coordinates]
         t.append(st.time)
         q.append(np.asarray(st.q)[qmap])
         qd.append(np.asarray(st.qd)[qmap])
@@ -73,10 +77,11 @@ def place_contacts(model, times, q, qd, force_r, cop_r, source: str = "the trial
     frames given (times, q, q̇ per frame; the right foot's force and COP in the world, z up):
 
     with the COP expressed in the calcaneus frame, the sole plane y_s (median COP height over the
-    frames above 0.5 BW), the heel (the mean COP of the stance's first 45 ms, moved 1 cm forward), the metatarsal
-    heads at 0.9 × the mtp joint's x (medial 1 cm ahead and 3 cm medial of the COP line there,
-    lateral 3 cm behind and 3 cm lateral), the toe 6 cm ahead of the mtp joint on the toes' sole.
-    Heel points ±2 cm about the COP line. The left foot mirrors the right (z → −z; OpenSim's z is
+    frames above 0.5 BW), the heel (the mean COP of the stance's first 45 ms, moved 1 cm
+    forward), the metatarsal heads at 0.9 × the mtp joint's x (medial 1 cm ahead and 3 cm medial
+    of the COP line there, lateral 3 cm behind and 3 cm lateral), the toe 6 cm ahead of the mtp
+    joint on the toes' sole. Heel points ±2 cm about the COP line. The stance must begin with a
+    heel strike within the frames. The left foot mirrors the right (z → −z; OpenSim's z is
     to the right)."""
     import pinocchio as pin
     from .errors import InputError

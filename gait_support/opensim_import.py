@@ -75,31 +75,28 @@ def main_import(a) -> int:
     model, states = import_trial(a.model, a.kinematics, forces=a.forces, grf=a.grf,
                                  speeds=a.speeds, accelerations=a.accelerations, start=a.start,
                                  end=a.end, rate=a.rate)
-    contact = getattr(a, "contact", "foot")
-    if contact == "points" and not a.grf:
-        from .errors import InputError
-        raise InputError("--contact points: the points are placed from and loaded by the force "
-                         "plates: give them with --grf")
-    if contact == "points":
+    points = getattr(a, "contact", "foot") == "points"
+    if points:
         # the seed's contact model on a recording: five points per foot from the trial's COP path,
-        # each plate's load split over them (compare_contact.place_contacts / split_foot_load)
+        # each plate's load split over them (compare_contact.plate_contacts / split_states)
         from .compare_contact import plate_contacts, split_states
+        from .errors import InputError
         from .model import write_contacts
         from .opensim_model import with_contacts
-        pts = plate_contacts(model, states, source=str(a.grf or a.kinematics))
+        if not a.grf:
+            raise InputError("--contact points: the points are placed from and loaded by the "
+                             "force plates: give them with --grf")
+        pts = plate_contacts(model, states, source=str(a.grf))
         model = with_contacts(model, pts)
         states = split_states(model, states)
-        cpath = Path(a.contacts_out) if getattr(a, "contacts_out", None) else \
-            Path(a.output).with_suffix(".contacts.json")
-        write_contacts(cpath, pts, note=f"placed from {Path(a.grf or '').name or 'the trial'}'s "
-                       f"right-foot COP path on {Path(a.model).name}")
-    elif contact != "foot":
-        raise ValueError(f"contact: 'foot' or 'points', not {contact!r}")
+        cpath = Path(a.contacts_out or Path(a.output).with_suffix(".contacts.json"))
+        write_contacts(cpath, pts, note=f"placed from {Path(a.grf).name}'s right-foot COP path "
+                       f"on {Path(a.model).name}")
     n = bag.write_states(a.output, states)
     print(f"{a.output}: {n} gait states of {Path(a.model).name} ({len(model.muscles)} muscles, "
           f"{model.n} coordinates, {len(model.actuators)} actuators), "
           f"{states[0].time:.3f}–{states[-1].time:.3f} s")
-    if contact == "points":
-        print(f"{cpath}: {len(pts)} contact points (use --contacts {cpath} with decompose and "
-              f"estimate-forces)")
+    if points:
+        print(f"{cpath}: {len(pts)} contact points (use --contacts {cpath} with decompose, "
+              f"estimate-forces and run)")
     return 0
