@@ -84,9 +84,11 @@ def cmd_decompose(a) -> int:
     return 0 if stats.frames or not stats.rejected else 1
 
 
-def _summarize(mcap, out_dir: Path, foot: str = "r") -> str:
+def _summarize(files, out_dir: Path, foot: str = "r") -> str:
+    """Table and figure of a recording (its files in order: a split recording's parts)."""
+    import itertools
     from . import bag, report, summary
-    s = summary.collect(bag.read_support(mcap))
+    s = summary.collect(itertools.chain.from_iterable(bag.read_support(f) for f in files))
     png = out_dir / "summary.png"
     report.draw(s, png, foot=foot)
     return summary.format_table(s) + f"\nSummary figure: {png}"
@@ -98,13 +100,17 @@ def cmd_run(a) -> int:
     r = run_graph(a.bag, out, model=a.model, rate=a.rate, rrd=not a.no_rrd,
                   rerun_connect=a.rerun_connect, contact_model=a.contact_model,
                   actuators=a.actuators, contacts=a.contacts,
-                  domain_id=a.domain_id, loop=a.loop, quiet=a.quiet)
+                  domain_id=a.domain_id, loop=a.loop, quiet=a.quiet,
+                  split_duration=a.split_duration, split_size=a.split_size)
     bad = {k: v for k, v in r.codes.items() if v not in (0,)}
-    print(f"{r.mcap}: {r.states} states replayed; exit codes {r.codes}")
+    files = r.files
+    where = (f"{files[0]} … {files[-1].name} ({len(files)} files)" if len(files) > 1
+             else str(files[0] if files else r.mcap))
+    print(f"{where}: {r.states} states replayed; exit codes {r.codes}")
     if r.rrd:
         print(f"Rerun recording: {r.rrd}  (view: .venv/bin/rerun {r.rrd})")
-    if r.mcap.exists():
-        print(_summarize(r.mcap, out))
+    if files:
+        print(_summarize(files, out))
     return 1 if bad else 0
 
 
@@ -212,6 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
         r.add_argument("--rerun-connect", default="",
                        help="also stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
         r.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: env or 0)")
+        r.add_argument("--split-duration", type=float, default=0.0, metavar="S",
+                       help="a new MCAP file every S s of log time (support_0.mcap, _1, …; "
+                       "0: one file)")
+        r.add_argument("--split-size", type=int, default=0, metavar="BYTES",
+                       help="a new MCAP file when one reaches BYTES (0: no limit)")
         r.add_argument("--quiet", action="store_true", help="hide the nodes' logs")
         r.set_defaults(func=cmd_run if name == "run" else cmd_demo)
 

@@ -28,6 +28,16 @@ class RunResult:
     # why the nodes were stopped, or None when every one finished by itself: "drain" (still
     # running drain_s after the replay ended), "timeout", "signal" (Ctrl-C), "failure" (one failed)
     stopped: str | None = None
+    split: bool = False  # the logger wrote mcap's stem _0, _1, … (split_duration / split_size)
+
+    @property
+    def files(self) -> list[Path]:
+        """The recording's MCAP files in order (a split recording's parts, else the one file
+        if it was written)."""
+        if self.split:
+            from .bag import split_paths
+            return split_paths(self.mcap)
+        return [self.mcap] if self.mcap.exists() else []
 
 
 def count_states(bag_path) -> int:
@@ -71,13 +81,20 @@ def _cmd(module: str, params: dict) -> list[str]:
 
 def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_connect="",
               contact_model="points", domain_id=None, loop=False, timeout_s=None, actuators=None,
-              contacts=None, quiet=False, drain_s=10.0) -> RunResult:
+              contacts=None, quiet=False, drain_s=10.0, split_duration=0.0,
+              split_size=0) -> RunResult:
     """Run the graph on a bag; returns when every node has exited.
+
+    ``split_duration`` (s of log time) / ``split_size`` (bytes): the logger starts a new file
+    (support_0.mcap, support_1.mcap, …) when the current one reaches either (0: no limit).
 
     ``drain_s``: once the replay has exited, the others get this long to finish by themselves
     (they stop after handling every state); then they are stopped with SIGINT (their files are
     closed and indexed) — so a node that lost states does not keep the run waiting."""
     bag_path, out_dir = Path(bag_path), Path(out_dir)
+    if split_duration < 0 or split_size < 0:
+        raise InputError(f"split_duration {split_duration:g} s / split_size {split_size} bytes: "
+                         "must be ≥ 0 (0: no limit)")
     if not bag_path.is_file():
         raise InputError(f"{bag_path}: no such bag")
     n = count_states(bag_path)
@@ -96,7 +113,8 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
     procs = {
         "logger": _cmd("logger", {"output": str(mcap), "rrd": str(rrd_path or ""),
                                   "rerun_connect": rerun_connect, "stop_after": stop,
-                                  "model": model}),
+                                  "model": model, "split_duration": float(split_duration),
+                                  "split_size": int(split_size)}),
         "decomposition": _cmd("decomposition", {"model": model, "actuators": actuators or "",
                                                 "contacts": str(Path(contacts).resolve())
                                                 if contacts else "",
@@ -163,4 +181,4 @@ def run_graph(bag_path, out_dir, *, model="default", rate=1.0, rrd=True, rerun_c
                 codes[name] = p.wait()
         for s, h in old.items():
             signal.signal(s, h)
-    return RunResult(mcap, rrd_path, n, codes, why)
+    return RunResult(mcap, rrd_path, n, codes, why, split=bool(split_duration or split_size))

@@ -239,3 +239,31 @@ def test_a_recording_with_contact_points_runs_through_the_node_suite(tmp_path):
         np.testing.assert_allclose(live[round(st.time, 6)], r.fz_right, rtol=0, atol=1e-9)
         events += r.events
     assert "HO_r" in events
+
+
+def test_run_split_by_duration_writes_parts_that_together_hold_every_frame(tmp_path, capsys):
+    """``gait-support run BAG --split-duration 0.5``: the logger's parts support_0.mcap, _1, …
+    (no support.mcap), each readable alone, together every state's frame once; the printed
+    summary covers all of them (its closure line counts every frame)."""
+    from conftest import claim_domain_id
+    from gait_support.cli import main
+    out = tmp_path / "out"
+    assert main(["run", str(BAG), "-o", str(out), "--split-duration", "0.5", "--no-rrd",
+                 "--quiet", "--rate", "2", "--domain-id", str(claim_domain_id())]) == 0
+    printed = capsys.readouterr().out
+    parts = bag.split_paths(out / "support.mcap")
+    assert len(parts) >= 2 and not (out / "support.mcap").exists()
+    times = []
+    for f in parts:
+        times += [round(fr.trial_time, 9) for _, fr in bag.read_support(f)]
+    n = sum(1 for _ in bag.read_states(BAG))
+    assert sorted(times) == sorted(set(times)) and len(times) == n
+    assert f"({len(parts)} files)" in printed and f"over {n} frames" in printed
+
+
+def test_run_refuses_a_negative_split_before_starting_nodes(tmp_path, capsys):
+    from gait_support.cli import main
+    assert main(["run", str(BAG), "-o", str(tmp_path / "out"), "--split-size", "-5",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "split_size -5" in err and "Traceback" not in err
