@@ -42,6 +42,10 @@ class Rejected:
     reason: str
 
 
+#: m: states whose loaded contact points lie farther than this from the model's are reported
+CONTACT_OFFSET_WARN = 0.02
+
+
 @dataclass
 class BatchStats:
     frames: int = 0
@@ -50,12 +54,19 @@ class BatchStats:
     max_closure_bw: float = 0.0
     seconds: float = 0.0
     redone: int = 0  # parallel: blocks done again from the previous block's end state
+    # the largest FrameResult.contact_offset (m; NaN: never checked), its time and point
+    contact_offset: float = float("nan")
+    contact_offset_at: tuple = ()
 
     def add(self, r: FrameResult):
         self.frames += 1
         e = closure(r)[6]
         if e > self.max_closure_n:
             self.max_closure_n, self.max_closure_bw = e, e / r.layout.body_weight
+        if r.contact_offset > self.contact_offset or (math.isnan(self.contact_offset)
+                                                      and not math.isnan(r.contact_offset)):
+            self.contact_offset, self.contact_offset_at = (r.contact_offset,
+                                                           (r.time, r.contact_offset_point))
 
     def merge(self, other: "BatchStats"):
         """Add the stats of the frames that follow (a later block)."""
@@ -63,6 +74,21 @@ class BatchStats:
         self.rejected.extend(other.rejected)
         if other.max_closure_n > self.max_closure_n:
             self.max_closure_n, self.max_closure_bw = other.max_closure_n, other.max_closure_bw
+        if other.contact_offset > self.contact_offset or (math.isnan(self.contact_offset)
+                                                          and not math.isnan(other.contact_offset)):
+            self.contact_offset, self.contact_offset_at = (other.contact_offset,
+                                                           other.contact_offset_at)
+
+    def contact_warning(self, source) -> str | None:
+        """A line for the user when the states' contact positions lie off the model's points
+        (more than CONTACT_OFFSET_WARN), else None."""
+        if not self.contact_offset > CONTACT_OFFSET_WARN:
+            return None
+        t, name = self.contact_offset_at
+        return (f"{source}: contact_positions: point {name} lies {100 * self.contact_offset:.1f} "
+                f"cm from the model's at t = {t:.4f} s — the states were made with other contact "
+                "points than the model's (decompose with the contacts file they were made with: "
+                "--contacts)")
 
 
 @dataclass

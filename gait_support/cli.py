@@ -81,6 +81,9 @@ def cmd_decompose(a) -> int:
     print(f"{a.output}: {stats.frames} frames decomposed ({fps:,.0f} frames/s), "
           f"{len(stats.rejected)} rejected, largest closure error {stats.max_closure_n:.3g} N "
           f"({stats.max_closure_bw:.3g} BW)")
+    warn = stats.contact_warning(a.input)
+    if warn:
+        print(warn, file=sys.stderr)
     return 0 if stats.frames or not stats.rejected else 1
 
 

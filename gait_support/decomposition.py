@@ -34,6 +34,9 @@ from .state import GaitState, StateError
 
 EVENTS = ("HS", "FF", "HO", "MO", "TO")
 CONTACT_MODELS = ("points", "rolling", "weld")
+#: the contact points' positions in a state are compared with the model's on every n-th frame
+#: (FrameResult.contact_offset): a mismatch is a property of a trial, not of a frame
+CONTACT_CHECK_EVERY = 20
 
 
 # --------------------------------------------------------------------------------------------
@@ -95,6 +98,13 @@ class FrameResult:
     stamp_ns: int | None = None
     mass: float = float("nan")  # kg, of the model
     g: float = 9.80665  # m/s², of the model
+    # m, the largest distance between a loaded contact point's position in the state and the
+    # model's point at q (NaN: the state gives no positions), and that point: a state made with
+    # other contact points than the model's (another contacts file) shows here
+    # (checked on every CONTACT_CHECK_EVERY-th frame of a Decomposer, the first included; NaN
+    # on the others)
+    contact_offset: float = float("nan")
+    contact_offset_point: str = ""
 
     @property
     def total(self) -> np.ndarray:
@@ -774,6 +784,7 @@ class Decomposer:
         self.contact_names_ = [c.name for c in model.contacts]
         self.events = GaitEvents()
         self._maps: dict = {}
+        self._frames = 0  # frames decomposed (the contact-position check's cadence)
         pm = model.pin_model
         self._support = self.paths.support
         self._kin = _JointKinematics(pm.njoints)
@@ -966,13 +977,33 @@ class Decomposer:
         force_r, force_l = F6[:, :3], F6[:, 3:]
 
         events = self.events.update(con.roles)
+        self._frames += 1  # the contact positions checked every CONTACT_CHECK_EVERY-th frame
+        off, off_name = (self._contact_offset(st, cmap, kin)
+                         if self._frames % CONTACT_CHECK_EVERY == 1 else (float("nan"), ""))
         return FrameResult(
             time=float(st.time), layout=self.layout, fz_right=fz_r, fz_left=fz_l, fz_total=fz,
             com_az=com_az, fz_per_newton=per_newton, force_right=force_r, force_left=force_l,
             point_forces=pf, enforced_points=con.names,
             measured_right=con.measured_r, measured_left=con.measured_l, events=events,
             status=status,
-            stamp_ns=st.stamp_ns, mass=m.mass, g=m.g)
+            stamp_ns=st.stamp_ns, mass=m.mass, g=m.g, contact_offset=off,
+            contact_offset_point=off_name)
+
+    def _contact_offset(self, st: GaitState, cmap, kin) -> tuple[float, str]:
+        """(m, name): the loaded contact whose position in the state lies farthest from the
+        model's point at q (NaN, "" when the state gives no positions or no point is loaded)."""
+        P, F = st.contact_positions, st.contact_forces
+        if not len(P) or not P.any():
+            return float("nan"), ""
+        live = np.nonzero(F[:, 2] != 0.0)[0]
+        if not len(live):
+            return float("nan"), ""
+        i = cmap[live]
+        jt = self.contacts.joint[i]
+        d = (kin.rot[jt] @ self.contacts.local[i][:, :, None])[:, :, 0] + kin.trans[jt] - P[live]
+        d2 = (d * d).sum(axis=1)
+        j = int(np.argmax(d2))
+        return float(np.sqrt(d2[j])), st.contact_names[live[j]]
 
     def _pinv(self, A: np.ndarray) -> np.ndarray:
         """A⁺ (δ = 0) or (A² + εI)⁻¹A with ε = δ·λ_max(A)² (Eq. 6), the operator that takes the

@@ -473,6 +473,9 @@ def decompose_trial(trial: Trial, params: Params, mcap_path: str, csv_path: str 
         row["note"] = (f"{len(stats.rejected)} states rejected; first: state {f.index} "
                        f"(t={f.time:.4f} s): {f.reason}")[:500]
         row["_rejected"] = [asdict(x) for x in stats.rejected[:1000]]
+    warn = stats.contact_warning(trial.input)
+    if warn:
+        row["note"] = "; ".join(x for x in (row.get("note", ""), warn) if x)[:500]
     row.update(peak_columns(summary.collect(frames.frames)))
     return row
 

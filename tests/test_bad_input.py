@@ -72,6 +72,8 @@ def test_bad_states_are_dropped_counted_and_the_node_goes_on(graph, child_env, t
                 "contact_forces: not finite"):
         assert why in log, why
     assert log.count("state rejected") < len(bads) - 10
+    # the good states' contact positions (5 cm off the model's points) are reported, not rejected
+    assert "contact_positions: point" in log and "lies 5.0 cm from the model's" in log, log
     assert f"{len(goods)} frames published, {len(bads)} rejected" in log
 
 

@@ -329,3 +329,34 @@ def test_delassus_inverse_plain_and_pivoted_agree_with_the_pseudoinverse(model, 
     scale = np.abs(want).max()
     np.testing.assert_allclose(first, want, rtol=0, atol=1e-8 * scale)
     np.testing.assert_allclose(pivoted, want, rtol=0, atol=1e-8 * scale)
+
+
+def test_states_whose_contact_points_lie_off_the_models_are_reported(tmp_path, capsys):
+    """A bag whose contact positions are not the model's points at q (states made with another
+    contacts file): ``decompose`` names the point, the distance and the time on one stderr line
+    (serial and on 2 processes) and decomposes as before (the positions do not enter Eqs. 4–6);
+    the bundled walk's positions are the model's and give no such line."""
+    import dataclasses
+    import math
+    from pathlib import Path
+
+    from gait_support import bag
+    from gait_support.cli import main
+    from gait_support.decomposition import CONTACT_CHECK_EVERY
+    from gait_support.model import load_model
+    walk = Path(__file__).resolve().parent.parent / "bags" / "normal_walk.mcap"
+    states = list(bag.read_states(walk))
+    dec = Decomposer(load_model("default"))
+    checked = [o for o in (dec.decompose(st).contact_offset for st in states) if not math.isnan(o)]
+    assert len(checked) >= len(states) // CONTACT_CHECK_EVERY and max(checked) < 1e-9
+    moved = tmp_path / "moved.mcap"
+    bag.write_states(moved, [dataclasses.replace(st, contact_positions=st.contact_positions
+                                                 + np.array([0.05, 0.0, 0.0])) for st in states])
+    for j in ("1", "2"):
+        assert main(["decompose", str(moved), "-o", str(tmp_path / f"m{j}.mcap"), "-j", j]) == 0
+        lines = [x for x in capsys.readouterr().err.splitlines() if "contact_positions" in x]
+        assert len(lines) == 1 and str(moved) in lines[0] and "5.0 cm" in lines[0], lines
+    assert main(["decompose", str(walk), "-o", str(tmp_path / "w.mcap")]) == 0
+    assert "contact_positions" not in capsys.readouterr().err
+    fz = [[fr.fz_total for _, fr in bag.read_support(tmp_path / f)] for f in ("m1.mcap", "w.mcap")]
+    np.testing.assert_array_equal(fz[0], fz[1])

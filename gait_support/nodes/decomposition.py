@@ -64,6 +64,7 @@ def _node_class():
     from gait_support_msgs.msg import (DecompositionStatus, GaitState, SupportContributions,
                                        SupportLayout)
 
+    from ..batch import CONTACT_OFFSET_WARN
     from ..decomposition import Decomposer
     from ..errors import InputError
     from ..messages import (CDR_LE, GaitStateCdr, SupportCdr, contributions_to_fields,
@@ -371,6 +372,12 @@ def _node_class():
             except Exception as e:  # noqa: BLE001 - a state must never stop the node
                 self._internal_error(e)
                 return
+            if res.contact_offset > CONTACT_OFFSET_WARN:
+                self._reject_log.warning(
+                    f"contact_positions: point {res.contact_offset_point} lies "
+                    f"{100 * res.contact_offset:.1f} cm from the model's at t = {t:.4f} s: the "
+                    "states were made with other contact points (parameter contacts)",
+                    key="contact_offset")
             if self._last_t is not None:
                 self._dt = t - self._last_t if self._dt is None else min(self._dt, t - self._last_t)
             self._last_t = t

@@ -85,7 +85,12 @@ def main():
             elif k == len(variants):  # a burst of one kind: logged once, all counted
                 plan += [(f"burst_nan_{j}", variants[1][1]) for j in range(20)]
             k += 1
-        plan.append(("good", M.state_to_fields(g)))
+        # (the good states' contact positions 5 cm off the model's points: decomposed as they
+        # are, reported in the node's log — states made with another contacts file)
+        fields = M.state_to_fields(g)
+        for c in fields["contact_points"]:
+            c["position"] = [c["position"][0] + 0.05, c["position"][1], c["position"][2]]
+        plan.append(("good", fields))
         prev = g
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
