@@ -120,8 +120,9 @@ def walk_params(a) -> tuple:
     return replace(base, **kw), kw
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def variant_arguments(ap):
+    """The options that make a variant (model and WalkParameters; :func:`walk_params` reads
+    them), added to ``ap``."""
     ap.add_argument("--construction", default="grf", choices=("grf", "kinematics"))
     ap.add_argument("--knee", type=float, default=None, help="min_knee_flexion (default: the "
                     "construction's)")
@@ -133,6 +134,11 @@ def main():
     ap.add_argument("--heel-back", type=float, default=0.0)
     ap.add_argument("--mtp-down", type=float, default=0.0)
     ap.add_argument("--set", action="append", default=[], help="extra WalkParameters key=value")
+    return ap
+
+
+def main():
+    ap = variant_arguments(argparse.ArgumentParser())
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     t0 = time.time()

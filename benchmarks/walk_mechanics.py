@@ -148,21 +148,12 @@ def main():
                     "(its options follow) instead of reading --walk")
     ap.add_argument("--no-subject", action="store_true", help="skip subject01 (../shared)")
     a, rest = ap.parse_known_args()
+    if rest and not a.variant:
+        ap.error(f"unrecognized arguments: {' '.join(rest)} (variant options need --variant)")
     if a.variant:
-        from swing_sweep import model_variant, walk_params
+        from swing_sweep import model_variant, variant_arguments, walk_params
         from gait_support.simulate import WalkDesign, simulate_walk
-        vp = argparse.ArgumentParser()
-        for k, v in (("--construction", "grf"), ("--join", "offset")):
-            vp.add_argument(k, default=v)
-        for k in ("--knee", "--lift"):
-            vp.add_argument(k, type=float, default=None)
-        vp.add_argument("--cutoff", type=float, default=3.5)
-        vp.add_argument("--order", type=int, default=3)
-        vp.add_argument("--intervals", type=int, default=40)
-        vp.add_argument("--heel-back", type=float, default=0.0)
-        vp.add_argument("--mtp-down", type=float, default=0.0)
-        vp.add_argument("--set", action="append", default=[])
-        va = vp.parse_args(rest)
+        va = variant_arguments(argparse.ArgumentParser()).parse_args(rest)
         model = model_variant(va.heel_back, va.mtp_down)
         p, kw = walk_params(va)
         states = simulate_walk(model, params=p, design=WalkDesign(model, p).build())

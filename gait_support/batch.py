@@ -54,8 +54,8 @@ class BatchStats:
     max_closure_bw: float = 0.0
     seconds: float = 0.0
     redone: int = 0  # parallel: blocks done again from the previous block's end state
-    # the largest FrameResult.contact_offset (m; NaN: never checked), its time and point
-    contact_offset: float = float("nan")
+    # the largest FrameResult.contact_offset (m; −inf: never checked), its time and point
+    contact_offset: float = -math.inf
     contact_offset_at: tuple = ()
 
     def add(self, r: FrameResult):
@@ -63,10 +63,9 @@ class BatchStats:
         e = closure(r)[6]
         if e > self.max_closure_n:
             self.max_closure_n, self.max_closure_bw = e, e / r.layout.body_weight
-        if r.contact_offset > self.contact_offset or (math.isnan(self.contact_offset)
-                                                      and not math.isnan(r.contact_offset)):
-            self.contact_offset, self.contact_offset_at = (r.contact_offset,
-                                                           (r.time, r.contact_offset_point))
+        if r.contact_offset > self.contact_offset:  # (NaN, not checked: never)
+            self.contact_offset = r.contact_offset
+            self.contact_offset_at = (r.time, r.contact_offset_point)
 
     def merge(self, other: "BatchStats"):
         """Add the stats of the frames that follow (a later block)."""
@@ -74,8 +73,7 @@ class BatchStats:
         self.rejected.extend(other.rejected)
         if other.max_closure_n > self.max_closure_n:
             self.max_closure_n, self.max_closure_bw = other.max_closure_n, other.max_closure_bw
-        if other.contact_offset > self.contact_offset or (math.isnan(self.contact_offset)
-                                                          and not math.isnan(other.contact_offset)):
+        if other.contact_offset > self.contact_offset:
             self.contact_offset, self.contact_offset_at = (other.contact_offset,
                                                            other.contact_offset_at)
 

@@ -977,9 +977,10 @@ class Decomposer:
         force_r, force_l = F6[:, :3], F6[:, 3:]
 
         events = self.events.update(con.roles)
-        self._frames += 1  # the contact positions checked every CONTACT_CHECK_EVERY-th frame
+        # the contact positions checked on every CONTACT_CHECK_EVERY-th frame, the first included
         off, off_name = (self._contact_offset(st, cmap, kin)
-                         if self._frames % CONTACT_CHECK_EVERY == 1 else (float("nan"), ""))
+                         if self._frames % CONTACT_CHECK_EVERY == 0 else (float("nan"), ""))
+        self._frames += 1
         return FrameResult(
             time=float(st.time), layout=self.layout, fz_right=fz_r, fz_left=fz_l, fz_total=fz,
             com_az=com_az, fz_per_newton=per_newton, force_right=force_r, force_left=force_l,
