@@ -1,0 +1,419 @@
+"""Issue 9 experiment: the walk's kinematics chosen by one optimization over the whole cycle
+instead of by construction (not the bundled walk; nothing in the package uses it).
+
+1. Fourier series (``--harmonics``, 10) of every coordinate, the left side the right one half a
+   cycle later (the pelvis' and trunk's lateral coordinates antisymmetric, the rest of period
+   T/2): 241 parameters on the default model; first guess the GRF-first construction;
+2. least squares (scipy ``least_squares``, trf, finite differences) on ``--nodes`` (110) times of
+   the cycle: leg, pelvis and trunk angles near normative (rad × 10), the right foot's loaded points
+   (the design's schedule) on their footprints (m × ``contact``, 2000), no point below the ground,
+   the total vertical GRF m(g + c̈_z) near the design's (BW × 5), the centre of pressure implied by
+   the whole body's momentum near the design's (m × 20), high harmonics penalized (× 0.3 (k/H)³);
+3. the walk: either the optimized series as they are (``--direct``: loaded points then move by up
+   to ~1 mm a frame) or the construction made exact again — the optimized pelvis (6 DOF), trunk and
+   right hindfoot pitch replace the design's, the stance legs by exact IK (``--drop`` m lower for
+   reach), the swing legs by the design's join around the optimized ones — then static
+   optimization, decomposition and the seed's check.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --direct          # ~100 s
+    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --init-x X.npy --w contact=30000 \
+        --w ground=30000 --drop 0.002 --lift 0       # the exact reconstruction (X: --x-out's)
+
+Measured (seventh session, default model): the optimization ends (ftol, 147 evaluations, ~100 s)
+with every joint within ~1–4° of its normative curve (right knee at 0 / 0.15 / 0.3 / 0.45 / 0.55 of
+the cycle 5.0 / 18.5 / 9.3 / 6.1 / 24.4°, normative 4 / 19 / 9 / 6 / 21; the bundled walk 26 / 36 /
+29 / 34 / 41) and the loaded points within 0.8 mm of their footprints. ``--direct``: GRF peaks
+1.17 / 1.18 BW, valley 0.81, pelvis residuals 0.79 % BW RMS, 6 of 10 — mid-stance met (GMED 0.41 +
+gravity 0.26 BW against VAS 0.23) and the first peak met with gluteus maximus in it (VAS, GMEDA,
+GMAX, 53 %); not met: SOL/GAS 1.14, gravity 0.16 BW before foot flat (the default model's heel
+points), the contralateral share 87 % at t = 0.04 s and muscles to 112 % (the ~1 mm per frame the
+loaded points move). The exact reconstruction (the command above: 300 more evaluations with the
+contact weight 3e4 from that solution): loaded points within 9 µm, but the stance IK's foot (the
+flat pose turned by the optimized pitch) and the optimized foot differ at toe off and heel strike
+by up to ~0.11 rad,
+1.7–2.4 rad/s and 180–350 rad/s² in the legs' coordinates, which the swing join cannot absorb: GRF
+peaks 1.22 / 1.28 BW, pelvis residuals 3.2 % BW, 5 of 10 (mid-stance met, GMED 0.26 > GMAX 0.22
+BW; the contralateral share 89 % at heel strike). What is left: the exact walk straight from the
+optimization (contacts as constraints of the optimization, e.g. the stance legs by IK inside it,
+or a collocation with the feet's poses as variables), not a reconstruction after it.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.interpolate import make_smoothing_spline
+from scipy.optimize import least_squares
+
+sys.path.insert(0, str(Path(__file__).parent))
+from swing_sweep import model_variant, variant_arguments, walk_params  # noqa: E402
+
+from gait_support.decomposition import Decomposer  # noqa: E402
+from gait_support.findings import check  # noqa: E402
+from gait_support.simulate import (LEG_ROLES, WalkDesign, _smoothstep, simulate_walk,  # noqa
+                                   summarize)
+from gait_support.summary import collect  # noqa: E402
+
+
+class Fourier:
+    """q(t) of every coordinate from a parameter vector, with the gait's symmetry."""
+
+    def __init__(self, d: WalkDesign, H: int, N: int):
+        self.d, self.H, self.N = d, H, N
+        T = d.T
+        self.ts = np.arange(N) * T / N
+        k = np.arange(1, H + 1)
+        w = 2 * np.pi * k / T
+        self.w = w
+        arg = np.outer(self.ts, w)
+        C, S = np.cos(arg), np.sin(arg)
+        one = np.ones((N, 1))
+        # basis columns [1, cos k, sin k]; derivatives
+        self.B = [np.hstack([one, C, S]), np.hstack([0 * one, -S * w, C * w]),
+                  np.hstack([0 * one, -C * w ** 2, -S * w ** 2]),
+                  np.hstack([0 * one, S * w ** 3, -C * w ** 3])]
+        even = (k % 2 == 0)
+        odd = ~even
+        allk = np.ones(H, bool)
+        self.shift = np.concatenate([[1.0], (-1.0) ** k, (-1.0) ** k])  # t → t − T/2
+        n = d.n
+        self.groups = []  # (coordinate, mask over [1, cos, sin], source coordinate, ratio)
+        right = [d.idx[(r, "r")] for r in LEG_ROLES if d.idx[(r, "r")] is not None]
+        self.right = right
+        for r in LEG_ROLES:
+            jr, jl = d.idx[(r, "r")], d.idx[(r, "l")]
+            if jr is None:
+                continue
+            self.groups.append((jr, np.concatenate([[True], allk, allk]), None, 1.0))
+            self.groups.append((jl, None, jr, d.sign[(r, "l")] / d.sign[(r, "r")]))
+        tx, ty, tz = d.trans_idx
+        for j, typ in ((tx, "even"), (ty, "odd"), (tz, "even"), (d.idx["tilt"], "even"),
+                       (d.idx["list"], "odd"), (d.idx["rotation"], "odd"),
+                       (d.idx["lumbar_extension"], "even"), (d.idx["lumbar_bending"], "odd"),
+                       (d.idx["lumbar_rotation"], "odd")):
+            if j is None:
+                continue
+            m = even if typ == "even" else odd
+            self.groups.append((j, np.concatenate([[typ == "even"], m, m]), None, 1.0))
+        self.own = [g for g in self.groups if g[1] is not None]
+        self.sizes = [int(g[1].sum()) for g in self.own]
+        self.n_params = sum(self.sizes)
+        self.tx = tx
+        self.n = n
+
+    def coeffs(self, x):
+        """Full coefficient rows (1 + 2H) per coordinate."""
+        Cf = np.zeros((self.n, 1 + 2 * self.H))
+        o = 0
+        for (j, mask, _, _), sz in zip(self.own, self.sizes):
+            Cf[j, mask] = x[o:o + sz]
+            o += sz
+        for j, mask, src, ratio in self.groups:
+            if mask is None:
+                Cf[j] = ratio * Cf[src] * self.shift
+        return Cf
+
+    def q(self, x, nu=0, B=None):
+        Cf = self.coeffs(x)
+        Q = (self.B[nu] if B is None else B) @ Cf.T
+        d = self.d
+        if nu == 0:
+            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else self._tb)
+        elif nu == 1:
+            Q[:, self.tx] += d.trans_sign[0] * d.v
+        return Q
+
+    def fit(self, ts, Q):
+        """Parameters of the least-squares fit to samples Q at times ts (one cycle)."""
+        T = self.d.T
+        arg = np.outer(ts, self.w)
+        B = np.hstack([np.ones((len(ts), 1)), np.cos(arg), np.sin(arg)])
+        Y = Q.copy()
+        Y[:, self.tx] -= self.d.trans_sign[0] * self.d.v * ts
+        x = []
+        for (j, mask, _, _) in self.own:
+            c, *_ = np.linalg.lstsq(B[:, mask], Y[:, j], rcond=None)
+            x.append(c)
+        return np.concatenate(x)
+
+    def at(self, x, t, nu=0):
+        """q (or its nu-th derivative) at times t (any)."""
+        t = np.atleast_1d(t)
+        arg = np.outer(t, self.w)
+        w = self.w
+        C, S = np.cos(arg), np.sin(arg)
+        one = np.ones((len(t), 1))
+        B = [np.hstack([one, C, S]), np.hstack([0 * one, -S * w, C * w]),
+             np.hstack([0 * one, -C * w ** 2, -S * w ** 2])][nu]
+        self._tb = t
+        return self.q(x, nu, B)
+
+
+class Problem:
+    def __init__(self, d: WalkDesign, F: Fourier, weights):
+        self.d, self.F, self.W = d, F, weights
+        m = d.model
+        self.m = m
+        self.kin = d.kin
+        self.BW = m.body_weight
+        foot = d.foot["r"]
+        R, pos = d.flat_pose("r", 0)
+        self.names = {"heel": foot["names"]["heel"], "met": foot["names"]["met"]}
+        self.target = {}
+        for role in ("heel", "met"):
+            for nme, loc in zip(foot["names"][role], foot[role]):
+                self.target[nme] = R @ loc + pos
+        self.allpts = [c.name for c in m.contacts if c.foot == "r"]
+        ts = F.ts
+        self.sched = []
+        self.Fd = np.zeros(len(ts))
+        self.copd = np.zeros((len(ts), 2))
+        for i, t in enumerate(ts):
+            heel, met, _, _ = d.loaded_sets(t, "r")
+            k, ph = d.stance_index(t, "r")
+            if k != 0 and ph < d.p.stance:  # (the grid is one cycle from right heel strike)
+                heel = met = False
+            self.sched.append((heel and k == 0, met and k == 0))
+            self.Fd[i], self.copd[i] = d.cop(t)
+        self.qn = np.array([d.q_normative(t) for t in ts])
+        wt = np.zeros(m.n)
+        tw = {"hip_flexion": 1.0, "hip_adduction": 1.0, "hip_rotation": 0.5, "knee": 1.0,
+              "ankle": 1.0, "subtalar": 0.3, "mtp": 0.3}
+        for r, w in tw.items():
+            j = d.idx[(r, "r")]
+            if j is not None:
+                wt[j] = w
+        for r, w in (("tilt", 1.0), ("list", 0.5), ("rotation", 0.5), ("lumbar_extension", 0.5),
+                     ("lumbar_bending", 0.5), ("lumbar_rotation", 0.5)):
+            if d.idx[r] is not None:
+                wt[d.idx[r]] = w
+        self.wt = wt
+        self.track = np.nonzero(wt)[0]
+        H = F.H
+        k = np.arange(1, H + 1)
+        rid = np.concatenate([[0.0], (k / H) ** 3, (k / H) ** 3])
+        self.ridge = np.concatenate([rid[mask] for (_, mask, _, _) in F.own])
+
+    def residuals(self, x):
+        F, d, m, kin, W = self.F, self.d, self.m, self.kin, self.W
+        Q, V, A = F.q(x, 0), F.q(x, 1), F.q(x, 2)
+        r = [W["track"] * ((Q - self.qn)[:, self.track] * self.wt[self.track]).ravel()]
+        pm, data, cm = kin.pm, kin.data, m.coordinate_map
+        rc, rg, rf, rp = [], [], [], []
+        for i in range(F.N):
+            qf, vf, af, T = cm.full(Q[i], V[i])
+            pin.computeCentroidalMomentumTimeVariation(pm, data, qf, vf, T @ A[i] + af)
+            pin.updateFramePlacements(pm, data)
+            c = data.com[0]
+            Fv = data.dhg.linear.copy()
+            Fv[2] += m.mass * m.g
+            Ld = data.dhg.angular
+            heel, met = self.sched[i]
+            for nme in self.allpts:
+                p = data.oMf[kin.fid["pt:" + nme]].translation
+                role = "heel" if nme in self.names["heel"] else "met" if nme in self.names["met"] else "toe"
+                if (role == "heel" and heel) or (role == "met" and met):
+                    rc.append(p - self.target[nme])
+                else:
+                    rg.append(min(p[2], 0.0))
+            rf.append((Fv[2] - self.Fd[i]) / self.BW)
+            if self.Fd[i] > 0.1 * self.BW and Fv[2] > 0.05 * self.BW:
+                px = c[0] - (Ld[1] + c[2] * Fv[0]) / Fv[2]
+                py = c[1] + (Ld[0] - c[2] * Fv[1]) / Fv[2]
+                rp.append([px - self.copd[i, 0], py - self.copd[i, 1]])
+        self.contact_max = float(np.abs(np.ravel(rc)).max()) if rc else 0.0
+        r.append(W["contact"] * np.ravel(rc))
+        r.append(W["ground"] * np.asarray(rg))
+        r.append(W["grf"] * np.asarray(rf))
+        r.append(W["cop"] * np.ravel(rp))
+        r.append(W["ridge"] * self.ridge * x)
+        return np.concatenate(r)
+
+    def report(self, x, label):
+        F, d = self.F, self.d
+        res = self.residuals(x)
+        Q = F.q(x, 0)
+        ik = d.idx[("knee", "r")]
+        kn = np.rad2deg(d.sign[("knee", "r")] * Q[:, ik])
+        knn = np.rad2deg(d.sign[("knee", "r")] * self.qn[:, ik])
+        ph = F.ts / d.T
+        print(f"{label}: cost {0.5 * res @ res:.4g}; right knee at 0/0.15/0.3/0.45/0.55: "
+              + " ".join(f"{kn[np.argmin(abs(ph - p))]:.1f}({knn[np.argmin(abs(ph - p))]:.0f})"
+                         for p in (0, 0.15, 0.3, 0.45, 0.55)), flush=True)
+
+
+class OptimizedDesign(WalkDesign):
+    """The construction with the optimization's pelvis, trunk and hindfoot pitch."""
+
+    def use(self, F: Fourier, x, pitch):
+        self._F, self._x, self._pitch = F, x, pitch
+        self._rot = [self.idx[r] for r in ("tilt", "list", "rotation", "lumbar_extension",
+                                           "lumbar_bending", "lumbar_rotation")
+                     if self.idx[r] is not None]
+
+    def q_normative(self, t, nu=0):
+        # the optimized coordinates stand in for the normative ones (the swing joins' base),
+        # pelvis translations zero as in the design's
+        if getattr(self, "_F", None) is None:
+            return super().q_normative(t, nu)
+        q = self._F.at(self._x, t, nu)[0]
+        q[list(self.trans_idx)] = 0.0
+        return q
+
+    def _base_q(self, t):
+        # the optimized coordinates (legs too: the stance IK starts from them), the pelvis
+        # translation from the (lowered) path
+        q = self._F.at(self._x, t, 0)[0]
+        q[self.trans_idx] = np.multiply(self.trans_sign, self.pelvis_at(t))
+        return q
+
+    def _boundary(self, tb, s, k, warm, h=1e-3):
+        D = super()._boundary(tb, s, k, warm, h)
+        if getattr(self, "_debug", False):
+            print(f"   boundary {s} k={k} t={tb:.3f}: |value| {np.abs(D[0]).max():.3g} rad, "
+                  f"|rate| {np.abs(D[1]).max():.3g}, |acc| {np.abs(D[2]).max():.3g}")
+        return D
+
+    def _stance_solve(self, t, s, k, q, warm):
+        return super()._stance_solve(t, s, k, q, None)  # from the optimized leg, not the last
+
+    def theta_stance(self, t, s, k):
+        th, which = super().theta_stance(t, s, k)
+        if getattr(self, "_pitch", None) is not None:
+            ph = self.phase(t, s) - k
+            return float(self._pitch(ph)), which
+        return th, which
+
+    def build_from(self, drop=0.0):
+        p, T = self.p, self.T
+        N = p.grid
+        ts = np.arange(N) * T / N
+        self.ts = ts
+        self._mtp0()
+        Qo = self._F.at(self._x, ts, 0)
+        P = np.column_stack([self.trans_sign[a] * Qo[:, self.trans_idx[a]] for a in range(3)])
+        P[:, 2] -= drop
+        self._set_pelvis(ts, P)
+        self.strict = True
+        self.ik_error = 0.0
+        Q = self.grid_q(ts)
+        self.fit(ts, Q)
+        self.Q = Q
+        return self
+
+
+def pitch_from(F: Fourier, x, d: WalkDesign, sched_ph, stance):
+    """The right hindfoot's pitch (toe up +) of the optimized kinematics over the stance, a
+    smoothing spline of stance phase, exactly 0 while both heel and metatarsal points are loaded
+    (joined by quintic steps)."""
+    ff, ho = sched_ph
+    ph = np.linspace(-0.04, stance + 0.04, 240)
+    Q = F.at(x, np.mod(ph, 1.0) * d.T, 0)
+    # (phases < 0 are the previous cycle's late swing: the same times mod T on the cycle)
+    f = d.foot["r"]
+    fwd0 = (f["mc"] - f["hc"]) / np.linalg.norm(f["mc"] - f["hc"])
+    th = []
+    for q in Q:
+        d.kin.fk(q)
+        R = d.kin.pose(f["calcn"]).rotation
+        th.append(np.arcsin(np.clip((R @ fwd0)[2], -1, 1)))
+    spl = make_smoothing_spline(ph, np.array(th), lam=1e-7)
+
+    def pitch(p_):
+        v = float(spl(p_))
+        if p_ < ff:
+            return max(v, 0.0) * (1.0 - float(_smoothstep((p_ - (ff - 0.03)) / 0.03)))
+        if p_ > ho:
+            return min(v, 0.0) * float(_smoothstep((p_ - ho) / 0.04))
+        return 0.0
+    return pitch
+
+
+def main():
+    ap = variant_arguments(argparse.ArgumentParser())
+    ap.set_defaults(join="spline")
+    ap.add_argument("--harmonics", type=int, default=10)
+    ap.add_argument("--nodes", type=int, default=110)
+    ap.add_argument("--max-nfev", type=int, default=300)
+    ap.add_argument("--w", action="append", default=[], help="weight key=value")
+    ap.add_argument("--save", default=None)
+    ap.add_argument("--load-x", default=None)
+    ap.add_argument("--init-x", default=None)
+    ap.add_argument("--x-out", default=None, help="save the optimized parameters (.npy)")
+    ap.add_argument("--debug", action="store_true")
+    ap.add_argument("--direct", action="store_true", help="the optimized series as the walk")
+    ap.add_argument("--drop", type=float, default=0.0, help="m, the pelvis lowered for reach")
+    a = ap.parse_args()
+    t0 = time.time()
+    model = model_variant(a.heel_back, a.mtp_down)
+    p, kw = walk_params(a)
+    base = WalkDesign(model, p).build()  # the construction: the first guess
+    F = Fourier(base, a.harmonics, a.nodes)
+    x0 = F.fit(base.ts, base.Q)
+    W = dict(track=10.0, contact=2000.0, ground=2000.0, grf=5.0, cop=20.0, ridge=0.3)
+    for kv in a.w:
+        k_, v = kv.split("=")
+        W[k_] = float(v)
+    prob = Problem(base, F, W)
+    prob.report(x0, f"first guess ({F.n_params} parameters, {time.time() - t0:.0f} s)")
+    if a.init_x:
+        x0 = np.load(a.init_x)
+    if a.load_x:
+        x = np.load(a.load_x)
+    else:
+        sol = least_squares(prob.residuals, x0, method="trf", x_scale="jac",
+                            max_nfev=a.max_nfev, verbose=1)
+        x = sol.x
+        if a.x_out:
+            np.save(a.x_out, x)
+    prob.report(x, f"optimized ({time.time() - t0:.0f} s)")
+    prob.residuals(x)
+    print("  loaded points off their footprints by at most %.2e m" % prob.contact_max)
+    ph = F.ts / base.T
+    met = np.array([m_ for _, m_ in prob.sched])
+    heel = np.array([h_ for h_, _ in prob.sched])
+    ff = float(ph[np.argmax(met)])
+    ho = float(ph[np.nonzero(met & ~heel & (ph > ff))[0][0]])
+    print(f"  foot flat {ff:.3f}–{ho:.3f} of the cycle (both point sets loaded)")
+    d = OptimizedDesign(model, p)
+    d.use(F, x, pitch_from(F, x, base, (ff, ho), p.stance))
+    if a.direct:
+        # the optimized series as they are (loaded points within the optimization's tolerance)
+        d.evaluate = lambda t: tuple(F.at(x, np.atleast_1d(np.asarray(t, float)), nu)
+                                     for nu in range(3))
+        d._mtp0()
+    else:
+        d._debug = a.debug
+        d.build_from(drop=a.drop)
+        if a.debug:
+            for side in ("r", "l"):
+                j = d.idx[("knee", side)]
+                kn = np.rad2deg(d.sign[("knee", side)] * d.Q[:, j])
+                bad = np.nonzero(kn < 0.5)[0]
+                print(side, "knee < 0.5° at phases", np.round(d.ts[bad] / d.T, 3)[:20],
+                      "stance" if len(bad) and d.stance_mask[side][bad[0]] else "", kn.min())
+    states = simulate_walk(model, params=p, design=d)
+    s = summarize(states)
+    dec = Decomposer(model)
+    sr = collect([dec.decompose(st) for st in states])
+    fs = check(sr, "r")
+    print(f"{sum(bool(f_.met) for f_ in fs)} of 10 ({time.time() - t0:.0f} s); GRF peaks "
+          f"{s['peak1']:.2f}/{s['peak2']:.2f} valley {s['valley']:.2f}; residual RMS "
+          f"{100 * s['residual_rms_bw']:.2f} % BW")
+    for f_ in fs:
+        print("  " + f_.line())
+    pos = np.array([st.contact_positions for st in states])
+    f = np.array([st.contact_forces for st in states])
+    loaded = np.any(f != 0, axis=2)
+    both = loaded[1:] & loaded[:-1]
+    print("  loaded points: |z| ≤ %.2e m, slip ≤ %.2e m per frame" % (
+        np.abs(pos[..., 2][loaded]).max(), np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both].max()))
+    if a.save:
+        import pickle
+        pickle.dump((model, states, x), open(a.save, "wb"))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
