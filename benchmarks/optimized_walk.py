@@ -213,8 +213,7 @@ class Problem:
             heel, met = self.sched[i]
             for nme in self.allpts:
                 p = data.oMf[kin.fid["pt:" + nme]].translation
-                role = "heel" if nme in self.names["heel"] else "met" if nme in self.names["met"] else "toe"
-                if (role == "heel" and heel) or (role == "met" and met):
+                if (heel and nme in self.names["heel"]) or (met and nme in self.names["met"]):
                     rc.append(p - self.target[nme])
                 else:
                     rg.append(min(p[2], 0.0))

@@ -114,12 +114,14 @@ class Mechanics:
             st = self.at(t1 + dt)
             r = self.frame(st)
             L = r["ldot"]
-            print(f"     {st.time:.3f}  {r['hip_ext']:+10.2f} {r['hip_abd']:+5.2f} {r['hip_int']:+5.2f} |"
+            print(f"     {st.time:.3f}  {r['hip_ext']:+10.2f} {r['hip_abd']:+5.2f} "
+                  f"{r['hip_int']:+5.2f} |"
                   f" {r['tz']:+.3f} {r['fy']:+.2f} {r['fz']:.2f} | {L[0]:+.2f} {L[1]:+.2f} "
                   f"{L[2]:+.2f} | {r['gmax']:5.0f}")
         self._preswing()
         miss = [f.line() for f in self.findings if not f.met]
-        print(f"  the seed's statements: {len(self.findings) - len(miss)} of {len(self.findings)} met"
+        n = len(self.findings)
+        print(f"  the seed's statements: {n - len(miss)} of {n} met"
               + "".join("\n    " + x for x in miss))
 
     def _preswing(self):
