@@ -30,16 +30,15 @@ points), the contralateral share 87 % at t = 0.04 s and muscles to 112 % (the ~1
 loaded points move). The exact reconstruction (the command above: 300 more evaluations with the
 contact weight 3e4 from that solution): loaded points within 9 µm, but the stance IK's foot (the
 flat pose turned by the optimized pitch) and the optimized foot differ at toe off and heel strike
-by up to ~0.11 rad,
-1.7–2.4 rad/s and 180–350 rad/s² in the legs' coordinates, which the swing join cannot absorb: GRF
-peaks 1.22 / 1.28 BW, pelvis residuals 3.2 % BW, 5 of 10 (mid-stance met, GMED 0.26 > GMAX 0.22
-BW; the contralateral share 89 % at heel strike). Holding the heel on its footprint for 0.015 of
-the cycle before heel strike and the metatarsal heads 0.01 after toe off in the optimization, with
-the optimized pitch taken without ramps (tried, not kept as code), lowers those accelerations to
-50–75 rad/s² but not the rates (2.3–3.7 rad/s): GRF peaks 1.69 / 1.60 BW, 5 of 10. What is left:
-the exact walk straight from the
-optimization (contacts as constraints of the optimization, e.g. the stance legs by IK inside it,
-or a collocation with the feet's poses as variables), not a reconstruction after it.
+by up to ~0.11 rad, 1.7–2.4 rad/s and 180–350 rad/s² in the legs' coordinates, which the swing
+join cannot absorb: GRF peaks 1.22 / 1.28 BW, pelvis residuals 3.2 % BW, 5 of 10 (mid-stance met,
+GMED 0.26 > GMAX 0.22 BW; the contralateral share 89 % at heel strike). Holding the heel on its
+footprint for 0.015 of the cycle before heel strike and the metatarsal heads 0.01 after toe off
+in the optimization, with the optimized pitch taken without ramps (tried, not kept as code),
+lowers those accelerations to 50–75 rad/s² but not the rates (2.3–3.7 rad/s): GRF peaks 1.69 /
+1.60 BW, 5 of 10. What is left: the exact walk straight from the optimization (contacts as
+constraints of the optimization, e.g. the stance legs by IK inside it, or a collocation with the
+feet's poses as variables), not a reconstruction after it.
 """
 import argparse
 import sys
