@@ -118,12 +118,13 @@ class Fourier:
                 Cf[j] = ratio * Cf[src] * self.shift
         return Cf
 
-    def q(self, x, nu=0, B=None):
+    def q(self, x, nu=0, B=None, t=None):
+        """The nu-th derivative of q on the grid (or with the basis B of times t)."""
         Cf = self.coeffs(x)
         Q = (self.B[nu] if B is None else B) @ Cf.T
         d = self.d
         if nu == 0:
-            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else self._tb)
+            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else t)
         elif nu == 1:
             Q[:, self.tx] += d.trans_sign[0] * d.v
         return Q
@@ -150,8 +151,7 @@ class Fourier:
         one = np.ones((len(t), 1))
         B = [np.hstack([one, C, S]), np.hstack([0 * one, -S * w, C * w]),
              np.hstack([0 * one, -C * w ** 2, -S * w ** 2])][nu]
-        self._tb = t
-        return self.q(x, nu, B)
+        return self.q(x, nu, B, t)
 
 
 class Problem:
