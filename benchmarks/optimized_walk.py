@@ -75,8 +75,7 @@ class Fourier:
         one = np.ones((N, 1))
         # basis columns [1, cos k, sin k]; derivatives
         self.B = [np.hstack([one, C, S]), np.hstack([0 * one, -S * w, C * w]),
-                  np.hstack([0 * one, -C * w ** 2, -S * w ** 2]),
-                  np.hstack([0 * one, S * w ** 3, -C * w ** 3])]
+                  np.hstack([0 * one, -C * w ** 2, -S * w ** 2])]
         even = (k % 2 == 0)
         odd = ~even
         allk = np.ones(H, bool)

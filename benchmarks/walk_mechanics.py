@@ -50,13 +50,17 @@ class Mechanics:
         series = collect([dec.decompose(st) for st in states])
         self.events = _events_of(series, "r")
         self.findings = check(series, "r")
+        self.grf_r = series.measured[:, 0]  # the right foot's vertical GRF, as the check reads it
         self.times = np.array([st.time for st in states])
         names = model.muscle_names
         self.vas = [i for i, n in enumerate(names) if n.startswith(("vas", "VAS"))]
         self.gmax = [i for i, n in enumerate(names) if n.startswith(("glut_max", "gmax"))]
+        self.rows = [self.frame(st) for st in states]  # each state's inverse dynamics, once
 
     def at(self, t):
-        return self.states[int(np.argmin(np.abs(self.times - t)))]
+        """(state, its row) nearest to time t."""
+        i = int(np.argmin(np.abs(self.times - t)))
+        return self.states[i], self.rows[i]
 
     def frame(self, st):
         m, ci, kin = self.model, self.ci, self.kin
@@ -96,23 +100,20 @@ class Mechanics:
               f"HO {ev['HO']:.3f}, TO {to:.3f} s")
         print("  1. stance    phase     t   knee°  knee ext  COP−knee m  VAS ext")
         for f in np.arange(0.0, 1.0001, 0.1):
-            st = self.at(hs + f * (to - hs))
-            r = self.frame(st)
+            st, r = self.at(hs + f * (to - hs))
             print(f"               {f:4.1f}  {st.time:.3f}  {r['knee']:5.1f}  {r['knee_ext']:+7.2f}"
                   f"  {r['cop_knee']:+9.3f}  {r['vas']:+7.2f}")
         w = (self.times >= ev["CTO"]) & (self.times <= ev["HO"])
-        rows = [self.frame(st) for st, k in zip(self.states, w) if k]
+        rows = [r for r, k in zip(self.rows, w) if k]
         print(f"     CTO→HO means: knee {np.mean([r['knee'] for r in rows]):.1f}°, knee extensor "
               f"{np.mean([r['knee_ext'] for r in rows]):+.2f}, by the vasti "
               f"{np.mean([r['vas'] for r in rows]):+.2f} N·m/kg")
-        fz = np.array([self.frame(st)["fz"] if ev["FF"] <= st.time <= ev["CTO"] + 0.05 else -1.0
-                       for st in self.states])  # (the check's first-peak window)
-        t1 = self.times[int(np.argmax(fz))]
+        w = (self.times >= ev["FF"]) & (self.times <= ev["CTO"] + 0.05)  # the check's window
+        t1 = self.times[np.nonzero(w)[0][np.argmax(self.grf_r[w])]]
         print(f"  2. first peak t = {t1:.3f} s   hip ext  abd   int  | Tz     Fy    Fz  | "
               "L̇x    L̇y    L̇z  | GMAX N")
         for dt in (-0.04, -0.02, 0.0, 0.02, 0.04):
-            st = self.at(t1 + dt)
-            r = self.frame(st)
+            st, r = self.at(t1 + dt)
             L = r["ldot"]
             print(f"     {st.time:.3f}  {r['hip_ext']:+10.2f} {r['hip_abd']:+5.2f} "
                   f"{r['hip_int']:+5.2f} |"
@@ -128,8 +129,7 @@ class Mechanics:
         ev = self.events
         print("  3. left pre-swing   t−TO   pitch°  hip°  rad/s   knee°  rad/s  ankle°  rad/s")
         for dt in (-0.12, -0.09, -0.06, -0.03, 0.0):
-            st = self.at(ev["CTO"] + dt)
-            r = self.frame(st)
+            _, r = self.at(ev["CTO"] + dt)
             print(f"                  {dt:+6.2f}  {r['pitch_l']:6.1f} {r['hip_l']:6.1f} "
                   f"{r['hip_l_d']:+5.2f}  {r['knee_l']:6.1f} {r['knee_l_d']:+5.2f}  "
                   f"{r['ankle_l']:6.1f} {r['ankle_l_d']:+5.2f}")
