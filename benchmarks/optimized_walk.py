@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from scipy.interpolate import make_smoothing_spline
+from scipy.interpolate import BSpline, make_smoothing_spline
 from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -141,6 +141,12 @@ class Fourier:
             x.append(c)
         return np.concatenate(x)
 
+    def regularizer(self, x):
+        """High harmonics penalized, (k/H)³."""
+        k = np.arange(1, self.H + 1)
+        rid = np.concatenate([[0.0], (k / self.H) ** 3, (k / self.H) ** 3])
+        return np.concatenate([rid[mask] for (_, mask, _, _) in self.own]) * x
+
     def at(self, x, t, nu=0):
         """q (or its nu-th derivative) at times t (any)."""
         t = np.atleast_1d(t)
@@ -151,6 +157,136 @@ class Fourier:
         B = [np.hstack([one, C, S]), np.hstack([0 * one, -S * w, C * w]),
              np.hstack([0 * one, -C * w ** 2, -S * w ** 2])][nu]
         return self.q(x, nu, B, t)
+
+
+FX_PEAK = 0.2  # BW, the fore-aft GRF target's braking and propulsive peaks (weight "fx")
+FY_PEAK = 0.05  # BW, the medial GRF target's peak per foot (weight "fy")
+
+
+class PeriodicSpline:
+    """q(t) of every coordinate as a periodic cubic B-spline (``K`` uniform knots a cycle, K
+    even), with the same symmetry as ``Fourier``: local support, so the loaded points can be held
+    on their footprints to the micrometre where a few harmonics cannot."""
+
+    def __init__(self, d: WalkDesign, K: int, N: int):
+        if K % 2:
+            raise ValueError("K must be even (the half-cycle shift is K/2 knots)")
+        self.d, self.K, self.N, self.n = d, K, N, d.n
+        T = d.T
+        self.h = T / K
+        self.ts = np.arange(N) * T / N
+        self.knots = self.h * np.arange(-3, K + 4)
+        self.B = [self._basis(self.ts, nu) for nu in range(3)]
+        self.groups = []  # (coordinate, kind, source coordinate, ratio)
+        for r in LEG_ROLES:
+            jr, jl = d.idx[(r, "r")], d.idx[(r, "l")]
+            if jr is None:
+                continue
+            self.groups.append((jr, "full", None, 1.0))
+            self.groups.append((jl, "shift", jr, d.sign[(r, "l")] / d.sign[(r, "r")]))
+        tx, ty, tz = d.trans_idx
+        for j, kind in ((tx, "even"), (ty, "odd"), (tz, "even"), (d.idx["tilt"], "even"),
+                        (d.idx["list"], "odd"), (d.idx["rotation"], "odd"),
+                        (d.idx["lumbar_extension"], "even"), (d.idx["lumbar_bending"], "odd"),
+                        (d.idx["lumbar_rotation"], "odd")):
+            if j is not None:
+                self.groups.append((j, kind, None, 1.0))
+        self.own = [g for g in self.groups if g[1] != "shift"]
+        self.sizes = [K if g[1] == "full" else K // 2 for g in self.own]
+        self.n_params = sum(self.sizes)
+        self.tx = tx
+
+    def _basis(self, t, nu):
+        # K + 3 B-splines on the extended knots, the last three folded onto the first (period T)
+        t = np.mod(np.atleast_1d(np.asarray(t, float)), self.d.T)
+        b = BSpline(self.knots, np.eye(self.K + 3), 3)
+        M = (b.derivative(nu) if nu else b)(t)
+        M[:, :3] += M[:, self.K:]
+        return M[:, :self.K]
+
+    def coeffs(self, x):
+        K, Cf, o = self.K, np.zeros((self.n, self.K)), 0
+        for (j, kind, _, _), sz in zip(self.own, self.sizes):
+            c = x[o:o + sz]
+            Cf[j] = c if kind == "full" else np.concatenate([c, c if kind == "even" else -c])
+            o += sz
+        for j, kind, src, ratio in self.groups:
+            if kind == "shift":
+                Cf[j] = ratio * np.roll(Cf[src], K // 2)  # q_l(t) = ratio q_r(t − T/2)
+        return Cf
+
+    def q(self, x, nu=0, B=None, t=None):
+        Q = (self.B[nu] if B is None else B) @ self.coeffs(x).T
+        d = self.d
+        if nu == 0:
+            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else t)
+        elif nu == 1:
+            Q[:, self.tx] += d.trans_sign[0] * d.v
+        return Q
+
+    def at(self, x, t, nu=0):
+        t = np.atleast_1d(np.asarray(t, float))
+        return self.q(x, nu, self._basis(t, nu), t)
+
+    def fit(self, ts, Q):
+        """Parameters of the least-squares fit to samples Q at times ts (one cycle or more)."""
+        B = self._basis(ts, 0)
+        Y = Q.copy()
+        Y[:, self.tx] -= self.d.trans_sign[0] * self.d.v * ts
+        K, x = self.K, []
+        for (j, kind, _, _) in self.own:
+            Bj = B if kind == "full" else B[:, :K // 2] + (1 if kind == "even" else -1) * B[:, K // 2:]
+            c, *_ = np.linalg.lstsq(Bj, Y[:, j], rcond=None)
+            x.append(c)
+        return np.concatenate(x)
+
+    def regularizer(self, x):
+        """The third derivative (rad/s³, m/s³) of every coordinate, on the knots."""
+        Cf = self.coeffs(x)
+        return ((np.roll(Cf, -3, 1) - 3 * np.roll(Cf, -2, 1) + 3 * np.roll(Cf, -1, 1) - Cf)
+                / self.h ** 3).ravel()
+
+    def dependence(self):
+        """(nodes × parameters) bool: which parameters move q at each node."""
+        D = np.zeros((self.N, self.n_params), bool)
+        B = np.abs(self.B[0]) > 0
+        for p_ in range(self.n_params):
+            e = np.zeros(self.n_params)
+            e[p_] = 1.0
+            D[:, p_] = (B @ (np.abs(self.coeffs(e)).T > 0)).any(axis=1)
+        return D
+
+
+def grouped_jacobian(fun, S):
+    """A finite-difference Jacobian (dense) of fun with the sparsity S (rows × params), in as
+    few evaluations as columns sharing no row allow (greedy colouring)."""
+    cols = [set(np.nonzero(S[:, p_])[0]) for p_ in range(S.shape[1])]
+    groups, used = [], []
+    for p_ in range(S.shape[1]):
+        for g, u in zip(groups, used):
+            if not (cols[p_] & u):
+                g.append(p_)
+                u |= cols[p_]
+                break
+        else:
+            groups.append([p_])
+            used.append(set(cols[p_]))
+    Sd = S.astype(bool)
+
+    def jac(x):
+        f0 = fun(x)
+        J = np.zeros((len(f0), len(x)))
+        for g in groups:
+            xp = x.copy()
+            hs = 1e-7 * np.maximum(1.0, np.abs(x[g]))
+            xp[g] += hs
+            df = fun(xp) - f0
+            for p_, h_ in zip(g, hs):
+                rows = Sd[:, p_]
+                J[rows, p_] = df[rows] / h_
+        return J
+    jac.n_groups = len(groups)
+    return jac
 
 
 class Problem:
@@ -180,6 +316,16 @@ class Problem:
             self.sched.append((heel and k == 0, met and k == 0))
             self.Fd[i], self.copd[i] = d.cop(t)
         self.qn = np.array([d.q_normative(t) for t in ts])
+        # a normal fore-aft GRF per foot in stance (braking, then propulsion, ±fx_peak BW)
+        # and a medial one (fy_peak BW at mid-stance)
+        self.fxd, self.fyd = np.zeros(len(ts)), np.zeros(len(ts))
+        for i, t in enumerate(ts):
+            for s_ in ("r", "l"):
+                ph = d.phase(t, s_) % 1.0
+                if ph < d.p.stance:
+                    self.fxd[i] -= FX_PEAK * self.BW * np.sin(2 * np.pi * ph / d.p.stance)
+                    medial = -np.sign(d.flat_pose(s_, 0)[1][1])
+                    self.fyd[i] += medial * FY_PEAK * self.BW * np.sin(np.pi * ph / d.p.stance)
         wt = np.zeros(m.n)
         tw = {"hip_flexion": 1.0, "hip_adduction": 1.0, "hip_rotation": 0.5, "knee": 1.0,
               "ankle": 1.0, "subtalar": 0.3, "mtp": 0.3}
@@ -193,17 +339,14 @@ class Problem:
                 wt[d.idx[r]] = w
         self.wt = wt
         self.track = np.nonzero(wt)[0]
-        H = F.H
-        k = np.arange(1, H + 1)
-        rid = np.concatenate([[0.0], (k / H) ** 3, (k / H) ** 3])
-        self.ridge = np.concatenate([rid[mask] for (_, mask, _, _) in F.own])
 
     def residuals(self, x):
         F, d, m, kin, W = self.F, self.d, self.m, self.kin, self.W
         Q, V, A = F.q(x, 0), F.q(x, 1), F.q(x, 2)
         r = [W["track"] * ((Q - self.qn)[:, self.track] * self.wt[self.track]).ravel()]
         pm, data, cm = kin.pm, kin.data, m.coordinate_map
-        rc, rg, rf, rp = [], [], [], []
+        rc, rg, rf, rp, rx, ry = [], [], [], [], [], []
+        nc, ng, np_ = [], [], []  # the node of each row
         for i in range(F.N):
             qf, vf, af, T = cm.full(Q[i], V[i])
             pin.computeCentroidalMomentumTimeVariation(pm, data, qf, vf, T @ A[i] + af)
@@ -217,20 +360,40 @@ class Problem:
                 p = data.oMf[kin.fid["pt:" + nme]].translation
                 if (heel and nme in self.names["heel"]) or (met and nme in self.names["met"]):
                     rc.append(p - self.target[nme])
+                    nc += [i] * 3
                 else:
                     rg.append(min(p[2], 0.0))
+                    ng.append(i)
             rf.append((Fv[2] - self.Fd[i]) / self.BW)
-            if self.Fd[i] > 0.1 * self.BW and Fv[2] > 0.05 * self.BW:
-                px = c[0] - (Ld[1] + c[2] * Fv[0]) / Fv[2]
-                py = c[1] + (Ld[0] - c[2] * Fv[1]) / Fv[2]
+            rx.append((Fv[0] - self.fxd[i]) / self.BW)
+            ry.append((Fv[1] - self.fyd[i]) / self.BW)
+            if self.Fd[i] > 0.1 * self.BW:
+                Fz = max(Fv[2], 0.05 * self.BW)
+                px = c[0] - (Ld[1] + c[2] * Fv[0]) / Fz
+                py = c[1] + (Ld[0] - c[2] * Fv[1]) / Fz
                 rp.append([px - self.copd[i, 0], py - self.copd[i, 1]])
+                np_ += [i, i]
         self.contact_max = float(np.abs(np.ravel(rc)).max()) if rc else 0.0
         r.append(W["contact"] * np.ravel(rc))
         r.append(W["ground"] * np.asarray(rg))
         r.append(W["grf"] * np.asarray(rf))
         r.append(W["cop"] * np.ravel(rp))
-        r.append(W["ridge"] * self.ridge * x)
+        r.append(W.get("fx", 0.0) * np.asarray(rx))
+        r.append(W.get("fy", 0.0) * np.asarray(ry))
+        r.append(W["ridge"] * F.regularizer(x))
+        self.row_nodes = np.concatenate([np.repeat(np.arange(F.N), len(self.track)), nc, ng,
+                                         np.arange(F.N), np_, np.arange(F.N),
+                                         np.arange(F.N)]).astype(int)
         return np.concatenate(r)
+
+    def sparsity(self, x):
+        """(rows × parameters) bool of the residuals at x (rows of a node from its
+        parameters; the regularizer's from its linear map)."""
+        F = self.F
+        self.residuals(x)
+        S = F.dependence()[self.row_nodes]
+        R = np.array([F.regularizer(e) for e in np.eye(F.n_params)]).T != 0
+        return np.vstack([S, R])
 
     def report(self, x, label):
         F, d = self.F, self.d
@@ -346,6 +509,14 @@ def main():
     ap.add_argument("--debug", action="store_true")
     ap.add_argument("--direct", action="store_true", help="the optimized series as the walk")
     ap.add_argument("--drop", type=float, default=0.0, help="m, the pelvis lowered for reach")
+    ap.add_argument("--refine", type=int, default=0, metavar="K",
+                    help="then a periodic cubic B-spline with K knots a cycle, from the Fourier "
+                    "solution, optimized again with the --rw weights; the walk from it (direct)")
+    ap.add_argument("--refine-nodes", type=int, default=0, help="(default 3K)")
+    ap.add_argument("--refine-nfev", type=int, default=40)
+    ap.add_argument("--rw", action="append", default=[], help="refinement weight key=value")
+    ap.add_argument("--refine-out", default=None, help="save the spline's parameters (.npy)")
+    ap.add_argument("--refine-load", default=None, help="the spline's parameters (.npy)")
     a = ap.parse_args()
     t0 = time.time()
     model = model_variant(a.heel_back, a.mtp_down)
@@ -378,6 +549,32 @@ def main():
     ff = float(ph[np.argmax(met)])
     ho = float(ph[np.nonzero(met & ~heel & (ph > ff))[0][0]])
     print(f"  foot flat {ff:.3f}–{ho:.3f} of the cycle (both point sets loaded)")
+    if a.refine:
+        S = PeriodicSpline(base, a.refine, a.refine_nodes or 3 * a.refine)
+        td = np.arange(8 * a.refine) * base.T / (8 * a.refine)
+        xs = S.fit(td, F.at(x, td))
+        W2 = dict(W, contact=1e5, ground=1e5, ridge=2e-5)
+        for kv in a.rw:
+            k_, v = kv.split("=")
+            W2[k_] = float(v)
+        prob2 = Problem(base, S, W2)
+        prob2.report(xs, f"spline fit ({S.n_params} parameters)")
+        print("  loaded points off their footprints by at most %.2e m; RMS jerk %.3g" % (
+            prob2.contact_max, np.sqrt(np.mean(S.regularizer(xs) ** 2))))
+        if a.refine_load:
+            xs = np.load(a.refine_load)
+        else:
+            jac = grouped_jacobian(prob2.residuals, prob2.sparsity(xs))
+            print(f"  {jac.n_groups} evaluations a Jacobian", flush=True)
+            sol = least_squares(prob2.residuals, xs, jac=jac, method="trf", x_scale="jac",
+                                max_nfev=a.refine_nfev, verbose=1)
+            xs = sol.x
+            if a.refine_out:
+                np.save(a.refine_out, xs)
+        prob2.report(xs, f"refined ({time.time() - t0:.0f} s)")
+        print("  loaded points off their footprints by at most %.2e m; RMS jerk %.3g" % (
+            prob2.contact_max, np.sqrt(np.mean(S.regularizer(xs) ** 2))))
+        F, x, a.direct = S, xs, True
     d = OptimizedDesign(model, p)
     d.use(F, x, pitch_from(F, x, base, (ff, ho), p.stance))
     if a.direct:
