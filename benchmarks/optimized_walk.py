@@ -160,6 +160,17 @@ class Fourier:
 
 
 FX_PEAK = 0.2  # BW, the fore-aft GRF target's braking and propulsive peaks (weight "fx")
+FX_SPLIT = 0.5  # of the stance: braking before, propulsion after (equal impulses)
+
+
+def fore_aft(s):
+    """The fore-aft GRF target (BW) of one foot at stance fraction s: a braking half-sine to
+    FX_SPLIT (peak −FX_PEAK), then a propulsive one of equal impulse."""
+    if s < FX_SPLIT:
+        return -FX_PEAK * np.sin(np.pi * s / FX_SPLIT)
+    return FX_PEAK * FX_SPLIT / (1 - FX_SPLIT) * np.sin(np.pi * (s - FX_SPLIT) / (1 - FX_SPLIT))
+
+
 FY_PEAK = 0.05  # BW, the medial GRF target's peak per foot (weight "fy")
 
 
@@ -235,7 +246,8 @@ class PeriodicSpline:
         Y[:, self.tx] -= self.d.trans_sign[0] * self.d.v * ts
         K, x = self.K, []
         for (j, kind, _, _) in self.own:
-            Bj = B if kind == "full" else B[:, :K // 2] + (1 if kind == "even" else -1) * B[:, K // 2:]
+            sign = 1 if kind == "even" else -1
+            Bj = B if kind == "full" else B[:, :K // 2] + sign * B[:, K // 2:]
             c, *_ = np.linalg.lstsq(Bj, Y[:, j], rcond=None)
             x.append(c)
         return np.concatenate(x)
@@ -323,7 +335,7 @@ class Problem:
             for s_ in ("r", "l"):
                 ph = d.phase(t, s_) % 1.0
                 if ph < d.p.stance:
-                    self.fxd[i] -= FX_PEAK * self.BW * np.sin(2 * np.pi * ph / d.p.stance)
+                    self.fxd[i] += fore_aft(ph / d.p.stance) * self.BW
                     medial = -np.sign(d.flat_pose(s_, 0)[1][1])
                     self.fyd[i] += medial * FY_PEAK * self.BW * np.sin(np.pi * ph / d.p.stance)
         wt = np.zeros(m.n)
@@ -517,7 +529,10 @@ def main():
     ap.add_argument("--rw", action="append", default=[], help="refinement weight key=value")
     ap.add_argument("--refine-out", default=None, help="save the spline's parameters (.npy)")
     ap.add_argument("--refine-load", default=None, help="the spline's parameters (.npy)")
+    ap.add_argument("--fx-split", type=float, default=FX_SPLIT, help="fore-aft target's "
+                    "braking-to-propulsion point, fraction of the stance")
     a = ap.parse_args()
+    globals()["FX_SPLIT"] = a.fx_split
     t0 = time.time()
     model = model_variant(a.heel_back, a.mtp_down)
     p, kw = walk_params(a)
