@@ -13,7 +13,14 @@ instead of by construction (not the bundled walk; nothing in the package uses it
    to ~1 mm a frame) or the construction made exact again — the optimized pelvis (6 DOF), trunk and
    right hindfoot pitch replace the design's, the stance legs by exact IK (``--drop`` m lower for
    reach), the swing legs by the design's join around the optimized ones — then static
-   optimization, decomposition and the seed's check.
+   optimization, decomposition and the seed's check;
+4. optionally (``--refine K``) the Fourier solution refitted as periodic cubic B-splines (K knots a
+   cycle, the same symmetry, 1,150 parameters at K = 100) and optimized again on 3K nodes with the
+   loaded points and the ground weighted 1e5 (``--rw``), a finite-difference Jacobian in 96
+   evaluations (columns sharing no row perturbed together): the walk straight from it, its loaded
+   points within ~10 µm. Optional targets for both stages (weights ``fx``, ``fy``, off by default):
+   a normal fore-aft GRF per foot (braking half-sine to −0.2 BW, then propulsion of equal impulse,
+   split at ``--fx-split`` of the stance) and a medial one (0.05 BW half-sine).
 
     PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --direct          # ~100 s
     PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --init-x X.npy --w contact=30000 \
@@ -39,6 +46,36 @@ lowers those accelerations to 50–75 rad/s² but not the rates (2.3–3.7 rad/s
 1.60 BW, 5 of 10. What is left: the exact walk straight from the optimization (contacts as
 constraints of the optimization, e.g. the stance legs by IK inside it, or a collocation with the
 feet's poses as variables), not a reconstruction after it.
+
+Eighth session (X7: the parameters of the ``--direct`` run above, saved with ``--x-out``):
+
+    … --load-x X7 --refine 100 --refine-nfev 150 --rw ridge=1e-4                  # ~7 min
+    … --init-x X7 --w fx=20 --w fy=20 --x-out X8 --direct                     # ~1 min
+    … --load-x X8 --w fx=20 --w fy=20 --refine 100 --refine-nfev 150 --rw ridge=1e-4
+    … --heel-back 0.03 --init-x X8 --w fx=20 --w fy=20 --direct               # ~40 s
+
+Exact contacts (``--refine``, from X7): loaded points within 9 µm, slip ≤ 22 µm a frame, joints as
+before; 5 of 10 — mid-stance met (GMED 0.48 + gravity 0.26 BW against VAS 0.26), the first peak
+lost (GMEDP, GMAX, GMEDA), and the contralateral share (74 % at t = 0.045 s) and the muscles'
+line (104 %) still missed: not artifacts of the moving contacts, as read above, but of the
+horizontal forces, which X7 leaves free. Its fore-aft GRF is 0.18 BW RMS off the normal curve
+(oscillating by ±0.3 BW; the trailing foot brakes at −0.35 BW at right heel strike), its lateral
+0.15 BW RMS off a 0.05 BW medial force, and at right heel strike the left hip abductors are at
+their maximum force (1,012 N), giving −0.13 BW to the right foot. With the fx and fy targets
+(X8): fore-aft within 0.016 BW RMS, lateral 0.008, contralateral share 26 %, the muscles' line
+met, 6 of 10 (misses: the first peak VAS, GMEDA, RF; SOL/GAS 0.93; heel-strike gravity 0.17 BW;
+contralateral 26 %); exact (``--refine``): the same 6, loaded points within 9 µm, second GRF peak
+1.31 BW, pelvis residuals 1.28 % BW. With the heel points 3 cm back as well (``--heel-back 0.03``;
+subject01's lie 6.5 cm behind the ankle centre, the default model's 2 cm): 8 of 10 — heel-strike
+gravity 0.06 BW, contralateral 11 %, mid-stance GMED 0.29 + gravity 0.25 BW against VAS 0.24 —
+missing the first peak (VAS, GMEDP, GMEDA: gluteus maximus 0 N at the peak, the net hip moment
+already flexor, −0.46 N·m/kg against subject01's +0.67 extensor, with L̇_y rising to +0.9 N·m/kg)
+and SOL/GAS 0.74 (gastrocnemius over soleus, as static optimization gives on subject01's walk).
+Made exact (``--refine``, from that solution with ``--heel-back 0.03``): 7 of 10, loaded points
+within 10 µm, GRF 1.18 / 1.20 / 0.82 BW, pelvis residuals 1.35 % BW; the same two misses (first
+peak VAS, GMEDA, DF; SOL/GAS 0.83) and the muscles + ligaments' 10th percentile at 40 % (< 45 %;
+muscles alone 64–104 %). The fore-aft split at 0.42 / 0.58 of the stance leaves the first-peak hip moment flexor (−0.50 /
+−0.37 N·m/kg; 6 / 7 of 10).
 """
 import argparse
 import sys
