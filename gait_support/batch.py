@@ -572,19 +572,22 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
         state = {"carry": Carry(), "layout": None}
         pending: deque = deque()
 
+        def died(idx):
+            return WorkerDied(f"{input_path}: a worker process died (killed, or out of "
+                              f"memory?) in the block from state {idx}; the output holds "
+                              f"the {stats.frames} frames before it")
+
         def finish(item):
             idx, raws, times, schema, ar = item
             try:
                 res = ar.result()
+                if idx and not res["entry"].same(state["carry"]):
+                    # the block did not start where the previous one ended: redo it from there
+                    res = runner.submit(_work_block, idx, None, raws, times, schema,
+                                        state["carry"]).result()
+                    stats.redone += 1
             except BrokenProcessPool:
-                raise WorkerDied(f"{input_path}: a worker process died (killed, or out of "
-                                 f"memory?) in the block from state {idx}; the output holds "
-                                 f"the {stats.frames} frames before it") from None
-            if idx and not res["entry"].same(state["carry"]):
-                # the block did not start where the previous one ended: redo it from there
-                res = runner.submit(_work_block, idx, None, raws, times, schema,
-                                    state["carry"]).result()
-                stats.redone += 1
+                raise died(idx) from None
             state["carry"] = res["exit"]
             layouts = res["layouts"]
             for t_ns, lid, data in zip(res["t"], res["layout_ids"], res["data"]):
@@ -642,7 +645,14 @@ def _parallel(input_path, output_path, options, csv_path, n, block, on_reject,
         for idx, raws, times, schema in itertools.chain(head, it):
             warm = None if prev is None else (prev[0][-WARMUP:], prev[1][-WARMUP:], prev[2])
             carry = Carry() if idx == 0 else None
-            ar = runner.submit(_work_block, idx, warm, raws, times, schema, carry)
+            try:
+                ar = runner.submit(_work_block, idx, warm, raws, times, schema, carry)
+            except BrokenProcessPool:
+                # a worker died before this block was handed out: the blocks before it are
+                # written (the first lost one raises, naming itself), else this one is named
+                while pending:
+                    finish(pending.popleft())
+                raise died(idx) from None
             pending.append((idx, raws, times, schema, ar))
             prev = (raws, times, schema)
             while len(pending) > 2 * n:

@@ -663,6 +663,48 @@ def test_a_worker_that_dies_stops_the_parallel_run_with_an_error_not_a_hang(tmp_
     assert len(got) == at and f"the {at} frames before it" in str(e.value)
 
 
+def test_a_worker_that_dies_before_the_next_block_is_handed_out_is_the_same_error(tmp_path,
+                                                                                 monkeypatch):
+    """The pool can break between two hand-outs (a loaded machine: CI once): the next submit
+    raises BrokenProcessPool. That is still the named error with the frames before the lost
+    block written, not the executor's exception."""
+    import concurrent.futures
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
+    from gait_support import batch
+    from gait_support.batch import Options, WorkerDied, decompose_bag
+    states = _stamped(_walk_states()[:40])
+    src = tmp_path / "w.mcap"
+    bag.write_states(src, states)
+    parent, real = os.getpid(), batch._decoded_states
+    submitted = []
+
+    def dying(raws, times, schema):
+        if os.getpid() != parent and times[0] == states[10].stamp_ns:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real(raws, times, schema)
+
+    class SlowHandOut(ProcessPoolExecutor):
+        def submit(self, fn, /, *args, **kwargs):
+            if submitted and submitted[-1] == 10:  # the dying block is out: let it die first
+                deadline = time.monotonic() + 20
+                while not self._broken and time.monotonic() < deadline:  # (the executor's flag)
+                    time.sleep(0.01)
+                assert self._broken, "the worker did not die"
+            fut = super().submit(fn, *args, **kwargs)
+            submitted.append(args[0])
+            return fut
+    monkeypatch.setattr(batch, "_decoded_states", dying)
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", SlowHandOut)  # batch's import
+    with pytest.raises(WorkerDied, match=r"w\.mcap: a worker process died .* from state \d+;") as e:
+        decompose_bag(src, tmp_path / "o.mcap", Options(), processes=2, block=5)
+    assert submitted[-1] == 10  # no block was handed out after the break
+    at = int(re.search(r"from state (\d+);", str(e.value)).group(1))
+    assert at <= 10 and at % 5 == 0
+    got = [f for f in bag.read_support(tmp_path / "o.mcap")]
+    assert len(got) == at and f"the {at} frames before it" in str(e.value)
+
+
 def test_the_summary_keeps_only_the_frames_its_peaks_need():
     """The many-trial summary's peaks (each foot's first complete stance) from a bounded set of
     frames equal those from every frame; a three-cycle walk keeps about one cycle."""
