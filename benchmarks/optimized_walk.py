@@ -200,14 +200,23 @@ FX_PEAK = 0.2  # BW, the fore-aft GRF target's braking and propulsive peaks (wei
 FX_SPLIT = 0.5  # of the stance: braking before, propulsion after (equal impulses)
 
 
+FX_PEAK_AT = None  # of the stance, the braking peak (default FX_SPLIT / 2; --fx-peak-at)
+
+
 def fore_aft(s):
     """The fore-aft GRF target (BW) of one foot at stance fraction s: a braking half-sine to
-    FX_SPLIT (peak −FX_PEAK), then a propulsive one of equal impulse."""
+    FX_SPLIT (peak −FX_PEAK at FX_PEAK_AT, by a power warp of its phase), then a propulsive
+    half-sine of equal impulse."""
+    g = 1.0 if FX_PEAK_AT is None else np.log(0.5) / np.log(FX_PEAK_AT / FX_SPLIT)
     if s < FX_SPLIT:
-        return -FX_PEAK * np.sin(np.pi * s / FX_SPLIT)
-    return FX_PEAK * FX_SPLIT / (1 - FX_SPLIT) * np.sin(np.pi * (s - FX_SPLIT) / (1 - FX_SPLIT))
+        return -FX_PEAK * np.sin(np.pi * (s / FX_SPLIT) ** g)
+    u = np.linspace(0, 1, 2001)
+    brake = FX_SPLIT * np.mean(np.sin(np.pi * u ** g)) / np.mean(np.sin(np.pi * u))
+    return FX_PEAK * brake / (1 - FX_SPLIT) * np.sin(np.pi * (s - FX_SPLIT) / (1 - FX_SPLIT))
 
 
+ADD_OFFSET = 0.0  # deg taken from the hips' normative adduction (--add-offset)
+COP_LEAD = 0.0  # m, the COP target's forward shift in early stance (--cop-lead)
 FY_PEAK = 0.05  # BW, the medial GRF target's peak per foot (weight "fy")
 
 
@@ -354,17 +363,37 @@ class Problem:
                 self.target[nme] = R @ loc + pos
         self.allpts = [c.name for c in m.contacts if c.foot == "r"]
         ts = F.ts
-        self.sched = []
+        self.sched, self.load_w = [], []
         self.Fd = np.zeros(len(ts))
         self.copd = np.zeros((len(ts), 2))
         for i, t in enumerate(ts):
-            heel, met, _, _ = d.loaded_sets(t, "r")
+            heel, met, Fe, sh = d.loaded_sets(t, "r")
             k, ph = d.stance_index(t, "r")
             if k != 0 and ph < d.p.stance:  # (the grid is one cycle from right heel strike)
                 heel = met = False
             self.sched.append((heel and k == 0, met and k == 0))
+            # the contact rows' weight by the point set's designed load (W["ramp"] BW: full
+            # weight; off at 0): a lightly loaded set may still be settling, as a real foot does
+            ramp = weights.get("ramp", 0.0) * self.BW
+            self.load_w.append({role: 1.0 if ramp <= 0 else min(1.0, load / ramp)
+                                for role, load in (("heel", (1 - sh) * Fe), ("met", sh * Fe))})
             self.Fd[i], self.copd[i] = d.cop(t)
+            if COP_LEAD:
+                # the COP target moved forward in early stance (a sin² bump to 0.45 of it)
+                num = den = 0.0
+                for s_ in ("r", "l"):
+                    Fe = d.loaded_sets(t, s_)[2]
+                    sf = (d.phase(t, s_) % 1.0) / d.p.stance
+                    den += Fe
+                    if sf < 0.45:
+                        num += Fe * COP_LEAD * np.sin(np.pi * sf / 0.45) ** 2
+                if den > 0:
+                    self.copd[i, 0] += num / den
         self.qn = np.array([d.q_normative(t) for t in ts])
+        for s_ in ("r", "l"):  # the hips' normative adduction less ADD_OFFSET (--add-offset)
+            j = d.idx[("hip_adduction", s_)]
+            if j is not None and ADD_OFFSET:
+                self.qn[:, j] -= d.sign[("hip_adduction", s_)] * np.deg2rad(ADD_OFFSET)
         # a normal fore-aft GRF per foot in stance (braking, then propulsion, ±fx_peak BW)
         # and a medial one (fy_peak BW at mid-stance)
         self.fxd, self.fyd = np.zeros(len(ts)), np.zeros(len(ts))
@@ -408,7 +437,8 @@ class Problem:
             for nme in self.allpts:
                 p = data.oMf[kin.fid["pt:" + nme]].translation
                 if (heel and nme in self.names["heel"]) or (met and nme in self.names["met"]):
-                    rc.append(p - self.target[nme])
+                    role = "heel" if nme in self.names["heel"] else "met"
+                    rc.append((p - self.target[nme]) * self.load_w[i][role])
                     nc += [i] * 3
                 else:
                     rg.append(min(p[2], 0.0))
@@ -568,8 +598,19 @@ def main():
     ap.add_argument("--refine-load", default=None, help="the spline's parameters (.npy)")
     ap.add_argument("--fx-split", type=float, default=FX_SPLIT, help="fore-aft target's "
                     "braking-to-propulsion point, fraction of the stance")
+    ap.add_argument("--fx-peak", type=float, default=FX_PEAK, help="BW, the braking peak")
+    ap.add_argument("--fx-peak-at", type=float, default=None, help="the braking peak, fraction "
+                    "of the stance (default: half of --fx-split)")
+    ap.add_argument("--add-offset", type=float, default=0.0, help="deg taken from the hips' "
+                    "normative adduction")
+    ap.add_argument("--cop-lead", type=float, default=COP_LEAD, help="m, the COP target moved "
+                    "forward in early stance (a sin² bump over the first 0.45 of each stance)")
     a = ap.parse_args()
     globals()["FX_SPLIT"] = a.fx_split
+    globals()["COP_LEAD"] = a.cop_lead
+    globals()["FX_PEAK_AT"] = a.fx_peak_at
+    globals()["FX_PEAK"] = a.fx_peak
+    globals()["ADD_OFFSET"] = a.add_offset
     t0 = time.time()
     model = model_variant(a.heel_back, a.mtp_down)
     p, kw = walk_params(a)

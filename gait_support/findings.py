@@ -71,11 +71,16 @@ def check(s: Series, foot: str = "r") -> list[Finding]:
     # 2. FF→CTO: GMAX, VAS and GMEDP make the first peak
     w = win(ev["FF"], ev["CTO"] + 0.05)
     i1 = np.nonzero(w)[0][np.argmax(grf[w])]
-    top3 = sorted(MAJOR, key=lambda k: -g(k)[i1])[:3]
+    ranked = sorted(MAJOR, key=lambda k: -g(k)[i1])
+    top3 = ranked[:3]
     share = sum(g(k)[i1] for k in ("GMAX", "VAS", "GMEDP")) / max(grf[i1], 1e-9)
+    # a named group outside the top three: its rank and how far below the third it is
+    behind = "".join(f"; {k} {ranked.index(k) + 1}th, {g(k)[i1] / bw:.2f} BW against "
+                     f"{top3[2]} {g(top3[2])[i1] / bw:.2f}" for k in ("GMAX", "VAS")
+                     if k not in top3)
     out.append(Finding("First peak: gluteus maximus, vasti and posterior gluteus medius make it",
                        f"at t = {t[i1]:.3f} s GRF {grf[i1] / bw:.2f} BW; GMAX+VAS+GMEDP "
-                       f"{share:.0%} of it; top groups {', '.join(top3)}",
+                       f"{share:.0%} of it; top groups {', '.join(top3)}{behind}",
                        set(top3) >= {"GMAX", "VAS"} and share >= 0.4))
     # 3. mid-stance: gluteus medius, with gravity
     w = win(ev["CTO"], ev["HO"])

@@ -189,3 +189,26 @@ def test_a_force_plate_trial_without_heel_off_says_why_no_stance_is_checked():
     (f,) = check(s, "r")
     assert not f.met
     assert "HS_r, TO_l, TO_r" in f.value and "no heel off" in f.value, f.value
+
+
+def test_a_first_peak_without_gluteus_maximus_says_where_it_stands():
+    """A near miss must read as one: when GMAX (or VAS) is not among the top three at the first
+    peak, the line gives its rank and how far below the third group it is."""
+    from gait_support.decomposition import Layout
+    from gait_support.summary import Series
+    lay = Layout(model="m", body_weight=1000.0,
+                 names=("vas_r", "glut_med1_r", "glut_med2_r", "glut_max1_r", "gravity"),
+                 kinds=("muscle", "muscle", "muscle", "muscle", "gravity"),
+                 groups=("VAS", "GMEDA", "GMEDP", "GMAX", "gravity"), sides=("r",) * 4 + ("",))
+    t = np.arange(51) * 0.02
+    n = len(t)
+    fr = np.tile([500.0, 150.0, 120.0, 100.0, 130.0], (n, 1))
+    meas = np.column_stack([fr.sum(axis=1), np.zeros(n), fr.sum(axis=1)])
+    ev = [()] * n
+    for time, e in ((0.0, "HS_r"), (0.1, "FF_r"), (0.2, "TO_l"), (0.6, "HO_r"), (0.98, "TO_r")):
+        ev[int(round(time / 0.02))] = (e,)
+    s = Series(lay, t, fr, np.zeros_like(fr), fr, np.zeros_like(fr), np.full_like(fr, np.nan),
+               meas, np.zeros(n), ev)
+    f = next(f for f in check(s, "r") if f.statement.startswith("First peak"))
+    assert not f.met
+    assert "top groups VAS, GMEDA, GMEDP; GMAX 4th, 0.10 BW against GMEDP 0.12" in f.value, f.value
