@@ -74,8 +74,46 @@ and SOL/GAS 0.74 (gastrocnemius over soleus, as static optimization gives on sub
 Made exact (``--refine``, from that solution with ``--heel-back 0.03``): 7 of 10, loaded points
 within 10 µm, GRF 1.18 / 1.20 / 0.82 BW, pelvis residuals 1.35 % BW; the same two misses (first
 peak VAS, GMEDA, DF; SOL/GAS 0.83) and the muscles + ligaments' 10th percentile at 40 % (< 45 %;
-muscles alone 64–104 %). The fore-aft split at 0.42 / 0.58 of the stance leaves the first-peak hip moment flexor (−0.50 /
-−0.37 N·m/kg; 6 / 7 of 10).
+muscles alone 64–104 %). The fore-aft split at 0.42 / 0.58 of the stance leaves the first-peak
+hip moment flexor (−0.50 / −0.37 N·m/kg; 6 / 7 of 10).
+
+Why the hip moment (right stance of the heels-back walk against
+subject01's, at 0.20 / 0.25 of the stance): the hip 9.5 / 7.5 cm behind the centre of pressure
+(the person's 19.5 / 16), the COP 2.3 / 1.2 cm behind the ankle (the person's 1.4 / 2.7 cm in
+front), the right foot's Fx/Fz −0.15 (the person's −0.13 / −0.11): the GRF passes behind the hip.
+The COP target moved forward in early stance (``--cop-lead``, a sin² bump over 0.45 of the
+stance) and a smaller, earlier braking target (``--fx-peak``, ``--fx-peak-at``, ``--fx-split``)
+turn it extensor. The walk that meets 9 of 10 (the slip of ``--direct``, loaded points within
+1.6 mm, ≤ 1.0 mm a frame):
+
+    … --heel-back 0.03 --w fx=20 --w fy=20 --cop-lead 0.045 --fx-peak 0.08 --fx-peak-at 0.12 \
+        --fx-split 0.45 --direct --init-x X7                                    # ~40 s
+
+first peak VAS 0.40, GMEDP 0.16, GMAX 0.16, GMEDA 0.13 BW (subject01: VAS 0.43, GMAX 0.07,
+GMEDP 0.07, GMEDA 0.06) with the net hip moment +0.86 / +0.59 N·m/kg at 0.20 / 0.25 of the
+stance (the person's +0.78 / +0.64); mid-stance GMED 0.28 + gravity 0.25 BW against VAS 0.17;
+heel-strike gravity 0.05 BW; contralateral 13 % (limit 15); muscles + ligaments 46–99 % (line 45);
+GRF 1.19 / 1.09 / 0.85 BW, pelvis residuals 0.46 % BW. Not met: SOL/GAS 1.26 (1.3–3). What it
+takes is not a normal walk in every respect: the right foot's single-support braking is half the
+person's (Fx/Fz −0.05 against −0.13 … −0.09), the braking impulse moving to the first 0.05 of the
+stance (Fx/Fz −0.33 at 0.39 BW), and the hip sits 6 cm closer to the COP than the person's; the
+same options from X8 give 8 of 10 (the first peak VAS, GMEDA, GMEDP). Made exact (``--refine 100
+--refine-nfev 150``, ``--rw ridge=1e-4``; also with ``--rw ramp=0.1``, the contact rows weighted
+by the designed load up to 0.1 BW, or ``ridge=4e-4``): 8 of 10 each, loaded points within 13–18
+µm; the first peak lost (VAS, GMEDA, GMEDP: around foot flat the exact walk's contributions jump
+from frame to frame, e.g. ILPSO −0.30 BW and DF +0.49 BW one frame apart, free moment −0.56
+N·m/kg). So the first peak's GMAX-over-GMEDA margin (~0.03 BW; subject01's own is 0.01) does not
+survive the exact foot-flat constraint. The hip abductor moment that feeds gluteus medius at the
+first peak is twice the person's (+0.79 against +0.38 N·m/kg): the normative hip adduction (~6°
+there; subject01 0°) puts the stance foot 4 cm medial of the hip (subject01: under it); taking
+4° / 6° from it (``--add-offset``) lowers the moment to 0.70 / 0.65 but loses mid-stance (GMED
+0.22 + gravity 0.26 BW is then < half the GRF) and the contralateral line (ADD_l 0.31 BW): 5 of 10.
+SOL/GAS stays 0.67–1.28 on every near-normal walk here, with the "volume" or cubic criterion too
+(0.67 / 0.88): static optimization meets a late-stance knee flexor moment (−0.5 … −1.0 N·m/kg
+from 0.5 to 0.8 of the stance, as subject01's −0.38 … −0.73) with gastrocnemius, as on subject01
+(SOL/GAS 0.78); the bundled walk meets it only because its crouched late-stance knee needs an
+extensor moment there. That line's difference is the force-sharing estimate's (static
+optimization against the seed's dynamic optimization), not the decomposition's.
 """
 import argparse
 import sys
