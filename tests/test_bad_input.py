@@ -212,3 +212,29 @@ def test_gait_support_run_on_a_bag_with_bad_states_finishes_by_itself(tmp_path):
     assert counts[T.STATE] == len(states)
     assert counts[T.SUPPORT] == len(states) - len(bad)
     assert res.stopped is None, res.stopped  # every node finished by itself (not by the drain)
+
+
+def test_rate_limited_warnings_of_one_kind_do_not_hide_another(monkeypatch):
+    """The nodes' warning limiter is per kind: a flood of one kind of rejection is suppressed
+    (counted, said with the next one of its kind), while another kind is still logged at once.
+    (It shared one period: a contact-position warning and a rejection throttled each other.)"""
+    from gait_support.nodes import common
+    clock = [100.0]
+    monkeypatch.setattr(common.time, "monotonic", lambda: clock[0])
+    said = []
+
+    class Log:
+        def warning(self, text):
+            said.append(text)
+    log = common.RateLimitedLog(Log(), period_s=2.0, max_keys=3)
+    assert log.warning("a1", key="a")
+    assert not log.warning("a2", key="a")  # the same kind within 2 s
+    assert log.warning("b1", key="b")  # another kind: at once
+    clock[0] += 1.0
+    assert not log.warning("a3", key="a") and not log.warning("b2", key="b")
+    clock[0] += 1.5
+    assert log.warning("a4", key="a")
+    assert said == ["a1", "b1", "a4 (and 2 more since)"]
+    # past max_keys the new kinds share one bucket, so they cannot flood either
+    assert log.warning("c1", key="c")
+    assert log.warning("d1", key="d") and not log.warning("e1", key="e")

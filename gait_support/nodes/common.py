@@ -58,31 +58,34 @@ class StopFlag:
 
 class RateLimitedLog:
     """Warnings that cannot flood a log: each kind (``key``) is logged the first time at once,
-    then at most every ``period_s`` with the count suppressed since.
+    then at most every ``period_s`` with the count of that kind suppressed since. Kinds do not
+    throttle each other (a flood of one kind of rejection must not hide another); past
+    ``max_keys`` kinds the rest share one bucket, as do warnings without a key.
 
     Cheap when it does not log (a clock read): rclpy's own ``throttle_duration_sec`` inspects the
     caller's frame on every call (~1 ms), which at 1 kHz slows a node that drops states into
     dropping more.
     """
 
+    _OTHER = object()  # the bucket of the kinds past max_keys
+
     def __init__(self, logger, period_s: float = 2.0, max_keys: int = 64):
         self.logger, self.period_s, self.max_keys = logger, period_s, max_keys
-        self._keys: set = set()
-        self._last = -float("inf")
-        self._suppressed = 0
+        self._last: dict = {}  # kind → when it was last logged
+        self._suppressed: dict = {}  # kind → how many since
 
     def warning(self, text: str, key=None) -> bool:
-        """Log ``text`` unless rate-limited; returns whether it was logged."""
+        """Log ``text`` unless its kind was logged less than ``period_s`` ago; returns whether
+        it was logged."""
         now = time.monotonic()
-        first = key is not None and key not in self._keys
-        if first and len(self._keys) < self.max_keys:
-            self._keys.add(key)
-        if not first and now - self._last < self.period_s:
-            self._suppressed += 1
+        if key not in self._last and len(self._last) >= self.max_keys:
+            key = self._OTHER
+        if now - self._last.get(key, -float("inf")) < self.period_s:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return False
-        extra = f" (and {self._suppressed} more since)" if self._suppressed else ""
-        self.logger.warning(text + extra)
-        self._last, self._suppressed = now, 0
+        n = self._suppressed.pop(key, 0)
+        self.logger.warning(text + (f" (and {n} more since)" if n else ""))
+        self._last[key] = now
         return True
 
 

@@ -158,7 +158,7 @@ def _node_class():
             self.missed = 0  # states known (by sequence number) never to have arrived
             self.has_missed_field = "states_missed" in \
                 DecompositionStatus.get_fields_and_field_types()
-            self._reject_log = RateLimitedLog(self.get_logger())  # each kind once, then ≤ 1/2 s
+            self._reject_log = RateLimitedLog(self.get_logger())  # each kind: ≤ 1 per 2 s
             self._gap_log = RateLimitedLog(self.get_logger())
             self._internal_logged = False
             self.model_name = model.name
