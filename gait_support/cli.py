@@ -316,9 +316,14 @@ def build_parser() -> argparse.ArgumentParser:
     cc.add_argument("--threshold-bw", type=float, default=0.01,
                     help="enforce contact points whose vertical force exceeds this × BW")
     cc.add_argument("--max-frames", type=int, default=None, help="only the first N states")
+    cc.add_argument("--actuators", help="the model's residual and reserve actuators (as for "
+                    "decompose)")
+    cc.add_argument("--contacts", help="a contacts file (JSON, e.g. from import-opensim "
+                    "--contact points): the points the states were made with")
     cc.set_defaults(func=lambda a: 0 if __import__(
         "gait_support.compare_contact", fromlist=["run"]).run(
-        a.trial, a.output, a.model, a.foot, a.threshold_bw, a.max_frames) else 1)
+        a.trial, a.output, a.model, a.foot, a.threshold_bw, a.max_frames,
+        actuators=a.actuators, contacts=a.contacts) else 1)
 
     co = sub.add_parser("compare-opensim", help="our decomposition against OpenSim 4.6 "
                         "InducedAccelerations on subject01's CMC trial (runs OpenSim)")

@@ -214,17 +214,20 @@ def decompose_all(model, states, threshold_bw: float = 0.01, models=MODELS) -> d
     """{contact model: [FrameResult]} (states that fail are skipped with their index noted)."""
     from .decomposition import Decomposer
     from .state import StateError
-    out = {}
+    out, first = {}, None
     for cm in models:
         dec = Decomposer(model, threshold_bw=threshold_bw, contact_model=cm)
         res = []
         for st in states:
             try:
                 res.append(dec.decompose(st))
-            except StateError:
+            except StateError as e:
                 res.append(None)
+                first = first or e
         out[cm] = res
     ok = [all(out[cm][i] is not None for cm in models) for i in range(len(states))]
+    if states and not any(ok):
+        raise StateError(f"no state could be decomposed; the first: {first}")
     return {cm: [r for r, k in zip(out[cm], ok) if k] for cm in models}, \
         [s for s, k in zip(states, ok) if k]
 
@@ -394,9 +397,12 @@ def is_opensim_spec(spec: str) -> bool:
 
 
 def run(trial: str, output: Path | None = None, model_spec: str = "default", foot: str = "r",
-        threshold_bw: float = 0.01, max_frames: int | None = None, quiet: bool = False) -> dict:
+        threshold_bw: float = 0.01, max_frames: int | None = None, quiet: bool = False,
+        actuators: str | None = None, contacts: str | None = None) -> dict:
     """Decompose ``trial`` (an MCAP of GaitStates, or "opensim" / the OpenSim data folder) with
-    the three contact models; print the table, write ``<stem>_contact.csv`` and ``.png``."""
+    the three contact models; print the table, write ``<stem>_contact.csv`` and ``.png``.
+    ``actuators`` / ``contacts``: as for ``decompose`` (a recording imported with contact points
+    is compared on the points it was imported with)."""
     from .errors import InputError
     if is_opensim_spec(trial):
         from .opensim_iaa import Trial, data_dir
@@ -416,7 +422,7 @@ def run(trial: str, output: Path | None = None, model_spec: str = "default", foo
             raise FileNotFoundError(f"{trial}: no such file{hint}")
         from . import bag
         from .model import load_model
-        model = load_model(model_spec)
+        model = load_model(model_spec, actuators, contacts)
         states = list(bag.read_states(p))
         if not states:
             raise InputError(f"{trial}: no /gait_support/state messages")
@@ -426,7 +432,13 @@ def run(trial: str, output: Path | None = None, model_spec: str = "default", foo
         stem = p.stem
     if max_frames:
         states = states[:max_frames]
-    results, states = decompose_all(model, states, threshold_bw)
+    from .state import StateError
+    try:
+        results, states = decompose_all(model, states, threshold_bw)
+    except StateError as e:
+        hint = ("" if contacts else " (states made with other contact points than the model's, "
+                "e.g. imported with --contact points: give their contacts file, --contacts)")
+        raise InputError(f"{trial}: {e}{hint}") from None
     labels = phase_labels(model, states, foot, threshold_bw)
     rows = compare(results, labels, foot)
     bw = model.body_weight

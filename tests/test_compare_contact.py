@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import csv
+import re
 import sys
 from pathlib import Path
 
@@ -165,6 +166,20 @@ def test_a_recording_imported_with_contact_points_has_the_seeds_events_and_close
     ff = [t for t, ev in zip(s.time, s.events) if "FF_r" in ev]
     assert ff and st[0]["HS"] < ff[0] < st[0]["CTO"] < st[0]["HO"] < st[0]["TO"]
     assert len(check(s, "r")) == 10
+    # compare-contact on the same points (--contacts), the three contact models side by side
+    capsys.readouterr()
+    assert main(["compare-contact", str(so), "-o", str(tmp_path / "cc"), "--max-frames", "40"]
+                + common) == 0
+    said = capsys.readouterr().out
+    m = re.search(r"largest closure error \(N\): points ([\d.e+-]+)", said)
+    assert m and float(m.group(1)) < 1e-6 * s.layout.body_weight, said
+    assert (tmp_path / "cc" / "so_contact.csv").exists()
+    # without them no state matches the model's points: one line naming the file and the option
+    without = ["--model", str(osim), "--actuators", str(act)]
+    assert main(["compare-contact", str(so), "-o", str(tmp_path / "cc2"), "--max-frames", "5"]
+                + without) == 2
+    err = capsys.readouterr().err
+    assert "so.mcap: no state could be decomposed" in err and "--contacts" in err, err
 
 
 def test_a_bad_contacts_file_is_refused_naming_the_file_and_field(tmp_path, capsys):
