@@ -2,8 +2,9 @@
 
 Each frame is decomposed three times — contact model (a) "points" (the seed's: every loaded
 spring point held still), (b) "rolling" (OpenSim IAA's: per loaded foot the hindfoot's material
-point at the COP held still and no spin about the vertical), (c) "weld" (a foot in foot-flat has
-its hindfoot welded at the COP; other feet as (a)) — and per seed group and stance phase the
+point at the COP of its loaded points held still and no spin about the vertical; a loaded point
+on the toes held as in (a)), (c) "weld" (a foot in foot-flat has its hindfoot welded at the COP;
+other feet as (a)) — and per seed group and stance phase the
 contributions to the reference foot's vertical GRF are compared: mean and peak per model, and the
 RMS difference of (b) and (c) from (a).
 

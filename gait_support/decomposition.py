@@ -1052,7 +1052,8 @@ class Decomposer:
 
         points (seed, model a): each contact point whose fz exceeds the threshold, 3 rows.
         rolling (OpenSim IAA, model b): per loaded foot, the hindfoot's material point at the
-          centre of pressure held still (3 rows) and its spin about the vertical (1 row).
+          centre of pressure of its hindfoot points held still (3 rows) and its spin about the
+          vertical (1 row); a loaded point on another body (the toes) as in (a).
         weld (model c): a foot in foot-flat (heel and front of the hindfoot loaded) has its
           hindfoot welded (6 rows at the centre of pressure); other loaded points as in (a).
         States with force-plate loads only (recordings) use the rolling contact.
@@ -1084,9 +1085,10 @@ class Decomposer:
                 mode = self.contact_model
                 if mode == "weld" and not _flat(roles):
                     mode = "points"
-                if mode != "points":
-                    pts = (hind if mode == "weld" else idx)
-                    pts = pts[f_all[pts, 2] != 0.0]
+                # rolling and weld hold the hindfoot; a loaded point on another body (the toes,
+                # across a free MTP joint) is held as a point: its load is not the hindfoot's
+                if mode != "points" and loaded[hind].any():
+                    pts = hind[f_all[hind, 2] != 0.0]
                     fh = f_all[pts]
                     pos = kin.world(cj[pts], cl[pts])
                     cop = (pos * fh[:, 2:3]).sum(axis=0) / fh[:, 2].sum()
@@ -1094,7 +1096,7 @@ class Decomposer:
                     b.at_world_point(f"{mode}_{foot}", foot, m.contacts[hind[0]].body, cop,
                                      fh.sum(axis=0), axes)
                     covered[pts] = True
-                    li = li[~covered[li]]  # a loaded toe point of a welded foot
+                    li = li[~covered[li]]  # a loaded toe point
                 if len(li):
                     b.points([m.contacts[i].name for i in li], self.contact_foot[li], cj[li],
                              cl[li], f_all[li])

@@ -80,15 +80,18 @@ def test_weld_is_points_on_a_flat_hindfoot(walk_bag):
     lay = results["points"][0].layout
     novel = np.array([k not in ("velocity", "inertial") for k in lay.kinds])
     hind = {c.name for c in m.contacts if c.body == "calcn_r"}
+    toes = {c.name for c in m.contacts if c.body == "toes_r"}
     thr = 0.01 * m.body_weight
-    same = diff = 0
+    same = diff = flat = 0
     for st, a, w, r in zip(states, results["points"], results["weld"], results["rolling"]):
         loaded = {n for n, f in zip(st.contact_names, st.contact_forces) if f[2] > thr}
         if len(loaded & hind) >= 3:
             assert np.allclose(a.fz_right[novel], w.fz_right[novel], atol=1e-6)
             same += 1
-            diff += np.abs(a.fz_right[novel] - r.fz_right[novel]).max() > 1.0
-    assert same > 10 and diff > 0.8 * same
+            if not loaded & toes:  # the hindfoot alone: rolling lets it turn about its COP
+                flat += 1
+                diff += np.abs(a.fz_right[novel] - r.fz_right[novel]).max() > 1.0
+    assert same > 10 and flat > 10 and diff > 0.8 * flat, (same, flat, diff)
 
 
 @pytest.mark.slow
@@ -102,10 +105,14 @@ def test_opensim_trial(tmp_path):
         assert r["closure_max_n"][cm] < 0.03 * bw
     s = {cm: group_series(res) for cm, res in r["results"].items()}
     assert np.sqrt(np.mean((s["rolling"]["SUM"] - s["points"]["SUM"]) ** 2)) < 0.02 * bw
-    # the split differs: rolling lets the foot roll about the COP, gravity's share collapses
-    assert s["points"]["GRAVITY"].mean() > 3 * s["rolling"]["GRAVITY"].mean()
     rows = {(x.phase, x.group): x for x in r["rows"]}
-    assert rows[("all", "GAS")].rms_vs_points["rolling"] > 0.1 * bw
+    # mid-stance: the split loads the toe point in every frame (~0.25 BW), which rolling holds
+    # as a point (its load is on the toes, across the MTP joint), so the foot cannot pitch about
+    # the hindfoot's COP and rolling is points; late stance, on the metatarsal heads' COP, it can:
+    # the plantarflexors' share differs by tenths of BW
+    for g in ("GAS", "SOL", "VAS", "GRAVITY"):
+        assert rows[("mid", g)].rms_vs_points["rolling"] < 0.02 * bw, g
+    assert rows[("late", "GAS")].rms_vs_points["rolling"] > 0.1 * bw
 
 
 # ------------------------------------------------------------------------------------------------
@@ -171,8 +178,9 @@ def test_a_recording_imported_with_contact_points_has_the_seeds_events_and_close
     assert main(["compare-contact", str(so), "-o", str(tmp_path / "cc"), "--max-frames", "40"]
                 + common) == 0
     said = capsys.readouterr().out
-    m = re.search(r"largest closure error \(N\): points ([\d.e+-]+)", said)
-    assert m and float(m.group(1)) < 1e-6 * s.layout.body_weight, said
+    m = re.search(r"largest closure error \(N\): points ([\d.e+-]+), rolling ([\d.e+-]+), "
+                  r"weld ([\d.e+-]+)", said)
+    assert m and max(map(float, m.groups())) < 1e-6 * s.layout.body_weight, said
     assert (tmp_path / "cc" / "so_contact.csv").exists()
     # without them no state matches the model's points: one line naming the file and the option
     without = ["--model", str(osim), "--actuators", str(act)]
