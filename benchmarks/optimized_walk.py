@@ -135,7 +135,22 @@ from gait_support.simulate import (LEG_ROLES, WalkDesign, _smoothstep, simulate_
 from gait_support.summary import collect  # noqa: E402
 
 
-class Fourier:
+class _Series:
+    """q(t) from a basis (``B``: the nu-th derivatives on the grid ``ts``) and ``coeffs(x)``, the
+    pelvis' forward translation plus v·t."""
+
+    def q(self, x, nu=0, B=None, t=None):
+        """The nu-th derivative of q on the grid (or with the basis B of times t)."""
+        Q = (self.B[nu] if B is None else B) @ self.coeffs(x).T
+        d = self.d
+        if nu == 0:
+            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else t)
+        elif nu == 1:
+            Q[:, self.tx] += d.trans_sign[0] * d.v
+        return Q
+
+
+class Fourier(_Series):
     """q(t) of every coordinate from a parameter vector, with the gait's symmetry."""
 
     def __init__(self, d: WalkDesign, H: int, N: int):
@@ -192,17 +207,6 @@ class Fourier:
                 Cf[j] = ratio * Cf[src] * self.shift
         return Cf
 
-    def q(self, x, nu=0, B=None, t=None):
-        """The nu-th derivative of q on the grid (or with the basis B of times t)."""
-        Cf = self.coeffs(x)
-        Q = (self.B[nu] if B is None else B) @ Cf.T
-        d = self.d
-        if nu == 0:
-            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else t)
-        elif nu == 1:
-            Q[:, self.tx] += d.trans_sign[0] * d.v
-        return Q
-
     def fit(self, ts, Q):
         """Parameters of the least-squares fit to samples Q at times ts (one cycle)."""
         T = self.d.T
@@ -258,7 +262,7 @@ COP_LEAD = 0.0  # m, the COP target's forward shift in early stance (--cop-lead)
 FY_PEAK = 0.05  # BW, the medial GRF target's peak per foot (weight "fy")
 
 
-class PeriodicSpline:
+class PeriodicSpline(_Series):
     """q(t) of every coordinate as a periodic cubic B-spline (``K`` uniform knots a cycle, K
     even), with the same symmetry as ``Fourier``: local support, so the loaded points can be held
     on their footprints to the micrometre where a few harmonics cannot."""
@@ -309,15 +313,6 @@ class PeriodicSpline:
             if kind == "shift":
                 Cf[j] = ratio * np.roll(Cf[src], K // 2)  # q_l(t) = ratio q_r(t − T/2)
         return Cf
-
-    def q(self, x, nu=0, B=None, t=None):
-        Q = (self.B[nu] if B is None else B) @ self.coeffs(x).T
-        d = self.d
-        if nu == 0:
-            Q[:, self.tx] += d.trans_sign[0] * d.v * (self.ts if B is None else t)
-        elif nu == 1:
-            Q[:, self.tx] += d.trans_sign[0] * d.v
-        return Q
 
     def at(self, x, t, nu=0):
         t = np.atleast_1d(np.asarray(t, float))

@@ -150,24 +150,30 @@ def test_gravity_window_before_foot_flat_excludes_the_foot_flat_frame(series):
         assert ev["HS"] <= float(m.group(1)) < ev["FF"]
 
 
-def test_contralateral_statement_counts_the_other_legs_muscles_not_sided_trunk_muscles():
-    """Seed §3 speaks of "the muscles of the contralateral leg": an OpenSim model's ercspn_l (a
-    back muscle with a side) must not count as one (it did: 35 % on subject01's trial)."""
-    from gait_support.decomposition import Layout
+def _steady_stance(lay, contributions):
+    """A right stance of 1 s (HS, FF, CTO, HO, TO at 0, 0.1, 0.2, 0.6, 0.98 s) at 50 Hz whose
+    contributions (N, in the layout's order) stay the same and sum to the measured GRF."""
     from gait_support.summary import Series
-    lay = Layout(model="m", body_weight=1000.0,
-                 names=("vas_r", "ercspn_l", "glut_med1_l", "gravity"),
-                 kinds=("muscle", "muscle", "muscle", "gravity"),
-                 groups=("VAS", "ERCSPN", "GMEDA", "gravity"), sides=("r", "l", "l", ""))
     t = np.arange(51) * 0.02
     n = len(t)
-    fr = np.tile([500.0, 300.0, 50.0, 100.0], (n, 1))
+    fr = np.tile(contributions, (n, 1))
     meas = np.column_stack([fr.sum(axis=1), np.zeros(n), fr.sum(axis=1)])
     ev = [()] * n
     for time, e in ((0.0, "HS_r"), (0.1, "FF_r"), (0.2, "TO_l"), (0.6, "HO_r"), (0.98, "TO_r")):
         ev[int(round(time / 0.02))] = (e,)
-    s = Series(lay, t, fr, np.zeros_like(fr), fr, np.zeros_like(fr), np.full_like(fr, np.nan),
-               meas, np.zeros(n), ev)
+    return Series(lay, t, fr, np.zeros_like(fr), fr, np.zeros_like(fr), np.full_like(fr, np.nan),
+                  meas, np.zeros(n), ev)
+
+
+def test_contralateral_statement_counts_the_other_legs_muscles_not_sided_trunk_muscles():
+    """Seed §3 speaks of "the muscles of the contralateral leg": an OpenSim model's ercspn_l (a
+    back muscle with a side) must not count as one (it did: 35 % on subject01's trial)."""
+    from gait_support.decomposition import Layout
+    lay = Layout(model="m", body_weight=1000.0,
+                 names=("vas_r", "ercspn_l", "glut_med1_l", "gravity"),
+                 kinds=("muscle", "muscle", "muscle", "gravity"),
+                 groups=("VAS", "ERCSPN", "GMEDA", "gravity"), sides=("r", "l", "l", ""))
+    s = _steady_stance(lay, [500.0, 300.0, 50.0, 100.0])
     assert s.leg_groups("l") == {"GMEDA"}
     f = next(f for f in check(s, "r") if f.statement.startswith("Contralateral"))
     assert f.met, f.line()
@@ -195,20 +201,11 @@ def test_a_first_peak_without_gluteus_maximus_says_where_it_stands():
     """A near miss must read as one: when GMAX (or VAS) is not among the top three at the first
     peak, the line gives its rank and how far below the third group it is."""
     from gait_support.decomposition import Layout
-    from gait_support.summary import Series
     lay = Layout(model="m", body_weight=1000.0,
                  names=("vas_r", "glut_med1_r", "glut_med2_r", "glut_max1_r", "gravity"),
                  kinds=("muscle", "muscle", "muscle", "muscle", "gravity"),
                  groups=("VAS", "GMEDA", "GMEDP", "GMAX", "gravity"), sides=("r",) * 4 + ("",))
-    t = np.arange(51) * 0.02
-    n = len(t)
-    fr = np.tile([500.0, 150.0, 120.0, 100.0, 130.0], (n, 1))
-    meas = np.column_stack([fr.sum(axis=1), np.zeros(n), fr.sum(axis=1)])
-    ev = [()] * n
-    for time, e in ((0.0, "HS_r"), (0.1, "FF_r"), (0.2, "TO_l"), (0.6, "HO_r"), (0.98, "TO_r")):
-        ev[int(round(time / 0.02))] = (e,)
-    s = Series(lay, t, fr, np.zeros_like(fr), fr, np.zeros_like(fr), np.full_like(fr, np.nan),
-               meas, np.zeros(n), ev)
+    s = _steady_stance(lay, [500.0, 150.0, 120.0, 100.0, 130.0])
     f = next(f for f in check(s, "r") if f.statement.startswith("First peak"))
     assert not f.met
     assert "top groups VAS, GMEDA, GMEDP; GMAX 4th, 0.10 BW against GMEDP 0.12" in f.value, f.value
