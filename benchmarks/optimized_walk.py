@@ -98,9 +98,11 @@ takes is not a normal walk in every respect: the right foot's single-support bra
 person's (Fx/Fz −0.05 against −0.13 … −0.09), the braking impulse moving to the first 0.05 of the
 stance (Fx/Fz −0.33 at 0.39 BW), and the hip sits 6 cm closer to the COP than the person's; the
 same options from X8 give 8 of 10 (the first peak VAS, GMEDA, GMEDP). Made exact (``--refine 100
---refine-nfev 150``, ``--rw ridge=1e-4``; also with ``--rw ramp=0.1``, the contact rows weighted
-by the designed load up to 0.1 BW, or ``ridge=4e-4``): 8 of 10 each, loaded points within 13–18
-µm; the first peak lost (VAS, GMEDA, GMEDP: around foot flat the exact walk's contributions jump
+--refine-nfev 150``, ``--rw ridge=1e-4``; also with ``--rw ramp=0.1`` / ``0.3``, the contact
+rows weighted by the designed load up to 0.1 / 0.3 BW, ``ridge=4e-4``, or ramp 0.3 with ridge
+2e-4): 8 of 10 each, loaded points within 13–18 µm (0.17–0.22 mm with ramp 0.3); the first peak
+lost (VAS, GMEDA, GMEDP, and it falls on the foot-flat frame, gluteus maximus 0 N there; around
+foot flat the exact walk's contributions jump
 from frame to frame, e.g. ILPSO −0.30 BW and DF +0.49 BW one frame apart, free moment −0.56
 N·m/kg). So the first peak's GMAX-over-GMEDA margin (~0.03 BW; subject01's own is 0.01) does not
 survive the exact foot-flat constraint. The hip abductor moment that feeds gluteus medius at the
