@@ -116,6 +116,21 @@ from 0.5 to 0.8 of the stance, as subject01's −0.38 … −0.73) with gastrocn
 (SOL/GAS 0.78); the bundled walk meets it only because its crouched late-stance knee needs an
 extensor moment there. That line's difference is the force-sharing estimate's (static
 optimization against the seed's dynamic optimization), not the decomposition's.
+
+The seed's contact is a spring (this model's law fz = a·exp(−b·z), Anderson & Pandy's): a point
+at the designed load sinks 4–12 mm, so holding loaded points at z = 0 is stricter than the seed's
+walk. ``--sink`` takes the loaded points' target height from that law at the designed load per
+point (an unloaded point of the foot may go as deep as its loaded ones). With the 9-of-10
+options plus ``--sink``, from X7 or from the 9-of-10 solution alike: 8 of 10 — the first peak
+(VAS, GMAX, GMEDP), mid-stance (GMED 0.28 + gravity 0.26 against VAS 0.16), heel-strike gravity
+and the muscles' line (56–99 %) met; not met SOL/GAS 1.30 (just under the line; 1.48 before the
+unloaded points were allowed to sink, when the toes bent against the MTP ligament: ligaments
+−0.40 BW at the second peak) and the contralateral share 22–23 % at t = 0.345 s (the swing
+leg's GMEDA, RF and iliacus at 240–780 N in mid-swing). Loaded points move ≤ 0.24 mm a frame
+horizontally, their height following the load (≤ 1.9 mm a frame). Its refinement (``--sink
+--refine 100 --refine-nfev 150 --rw ridge=1e-4`` from either solution) did not converge in 150
+evaluations (cost 3.7e4 from the spline fit's, loaded points still 0.9 mm off, GRF peaks 1.5 /
+3.8 BW): not a result; the exact spring-law walk is still to be made.
 """
 import argparse
 import sys
@@ -259,6 +274,7 @@ def fore_aft(s):
     return FX_PEAK * brake / (1 - FX_SPLIT) * np.sin(np.pi * (s - FX_SPLIT) / (1 - FX_SPLIT))
 
 
+SINK = False  # the loaded points sunk by the spring law at their designed load (--sink)
 ADD_OFFSET = 0.0  # deg taken from the hips' normative adduction (--add-offset)
 COP_LEAD = 0.0  # m, the COP target's forward shift in early stance (--cop-lead)
 FY_PEAK = 0.05  # BW, the medial GRF target's peak per foot (weight "fy")
@@ -398,7 +414,7 @@ class Problem:
                 self.target[nme] = R @ loc + pos
         self.allpts = [c.name for c in m.contacts if c.foot == "r"]
         ts = F.ts
-        self.sched, self.load_w = [], []
+        self.sched, self.load_w, self.sink = [], [], []
         self.Fd = np.zeros(len(ts))
         self.copd = np.zeros((len(ts), 2))
         for i, t in enumerate(ts):
@@ -410,8 +426,15 @@ class Problem:
             # the contact rows' weight by the point set's designed load (W["ramp"] BW: full
             # weight; off at 0): a lightly loaded set may still be settling, as a real foot does
             ramp = weights.get("ramp", 0.0) * self.BW
+            loads = (("heel", (1 - sh) * Fe), ("met", sh * Fe))
             self.load_w.append({role: 1.0 if ramp <= 0 else min(1.0, load / ramp)
-                                for role, load in (("heel", (1 - sh) * Fe), ("met", sh * Fe))})
+                                for role, load in loads})
+            # --sink: the loaded points' height is the model's spring law at the designed load
+            # (fz = a·exp(−b·z), Anderson & Pandy's; a point's share of its set's load)
+            spring = d.model.spring
+            self.sink.append({role: (np.log(max(load / len(self.names[role]), spring.a)
+                                            / spring.a) / spring.b if SINK else 0.0)
+                              for role, load in loads})
             self.Fd[i], self.copd[i] = d.cop(t)
             if COP_LEAD:
                 # the COP target moved forward in early stance (a sin² bump to 0.45 of it)
@@ -473,10 +496,12 @@ class Problem:
                 p = data.oMf[kin.fid["pt:" + nme]].translation
                 if (heel and nme in self.names["heel"]) or (met and nme in self.names["met"]):
                     role = "heel" if nme in self.names["heel"] else "met"
-                    rc.append((p - self.target[nme]) * self.load_w[i][role])
+                    tz = np.array([0.0, 0.0, self.sink[i][role]])
+                    rc.append((p - self.target[nme] + tz) * self.load_w[i][role])
                     nc += [i] * 3
                 else:
-                    rg.append(min(p[2], 0.0))
+                    # (with --sink an unloaded point may go as deep as the foot's loaded ones)
+                    rg.append(min(p[2] + max(self.sink[i].values()), 0.0))
                     ng.append(i)
             rf.append((Fv[2] - self.Fd[i]) / self.BW)
             rx.append((Fv[0] - self.fxd[i]) / self.BW)
@@ -636,6 +661,8 @@ def main():
     ap.add_argument("--fx-peak", type=float, default=FX_PEAK, help="BW, the braking peak")
     ap.add_argument("--fx-peak-at", type=float, default=None, help="the braking peak, fraction "
                     "of the stance (default: half of --fx-split)")
+    ap.add_argument("--sink", action="store_true", help="the loaded points' target height: "
+                    "the model's spring law at the designed load, not 0")
     ap.add_argument("--add-offset", type=float, default=0.0, help="deg taken from the hips' "
                     "normative adduction")
     ap.add_argument("--cop-lead", type=float, default=COP_LEAD, help="m, the COP target moved "
@@ -646,6 +673,7 @@ def main():
     globals()["FX_PEAK_AT"] = a.fx_peak_at
     globals()["FX_PEAK"] = a.fx_peak
     globals()["ADD_OFFSET"] = a.add_offset
+    globals()["SINK"] = a.sink
     t0 = time.time()
     model = model_variant(a.heel_back, a.mtp_down)
     p, kw = walk_params(a)
@@ -734,8 +762,9 @@ def main():
     f = np.array([st.contact_forces for st in states])
     loaded = np.any(f != 0, axis=2)
     both = loaded[1:] & loaded[:-1]
-    print("  loaded points: |z| ≤ %.2e m, slip ≤ %.2e m per frame" % (
-        np.abs(pos[..., 2][loaded]).max(), np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both].max()))
+    print("  loaded points: |z| ≤ %.2e m, motion ≤ %.2e m per frame (horizontal %.2e)" % (
+        np.abs(pos[..., 2][loaded]).max(), np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both].max(),
+        np.linalg.norm(pos[1:, :, :2] - pos[:-1, :, :2], axis=2)[both].max()))
     if a.save:
         import pickle
         pickle.dump((model, states, x), open(a.save, "wb"))
