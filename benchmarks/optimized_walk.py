@@ -128,9 +128,12 @@ unloaded points were allowed to sink, when the toes bent against the MTP ligamen
 −0.40 BW at the second peak) and the contralateral share 22–23 % at t = 0.345 s (the swing
 leg's GMEDA, RF and iliacus at 240–780 N in mid-swing). Loaded points move ≤ 0.24 mm a frame
 horizontally, their height following the load (≤ 1.9 mm a frame). Its refinement (``--sink
---refine 100 --refine-nfev 150 --rw ridge=1e-4`` from either solution) did not converge in 150
-evaluations (cost 3.7e4 from the spline fit's, loaded points still 0.9 mm off, GRF peaks 1.5 /
-3.8 BW): not a result; the exact spring-law walk is still to be made.
+--refine 100 --rw ridge=1e-4`` from either solution) does not converge: 150 evaluations, cost
+2.9e5 → 3.7e4, GRF peaks 1.5 / 3.8 BW; 400, 3.1e4 with the knee hyperextended; contact and
+ground weights 2e4, ftol at 2.8e3 with the points 1.2 mm off, 5 of 10. Not a result. A likely
+reason: the target height jumps when a point set's load crosses the threshold (the law's depth
+at 1 % BW shared by two points is 2.4 mm), which a C² spline cannot follow exactly; a depth
+measured from the switch-on load would start at 0.
 """
 import argparse
 import sys
