@@ -486,6 +486,7 @@ class Problem:
         pm, data, cm = kin.pm, kin.data, m.coordinate_map
         rc, rg, rf, rp, rx, ry = [], [], [], [], [], []
         nc, ng, np_ = [], [], []  # the node of each row
+        err = 0.0
         for i in range(F.N):
             qf, vf, af, T = cm.full(Q[i], V[i])
             pin.computeCentroidalMomentumTimeVariation(pm, data, qf, vf, T @ A[i] + af)
@@ -500,7 +501,9 @@ class Problem:
                 if (heel and nme in self.names["heel"]) or (met and nme in self.names["met"]):
                     role = "heel" if nme in self.names["heel"] else "met"
                     tz = np.array([0.0, 0.0, self.sink[i][role]])
-                    rc.append((p - self.target[nme] + tz) * self.load_w[i][role])
+                    off = p - self.target[nme] + tz
+                    err = max(err, float(np.abs(off).max()))
+                    rc.append(off * self.load_w[i][role])
                     nc += [i] * 3
                 else:
                     # (with --sink an unloaded point may go as deep as the foot's loaded ones)
@@ -515,7 +518,7 @@ class Problem:
                 py = c[1] + (Ld[0] - c[2] * Fv[1]) / Fz
                 rp.append([px - self.copd[i, 0], py - self.copd[i, 1]])
                 np_ += [i, i]
-        self.contact_max = float(np.abs(np.ravel(rc)).max()) if rc else 0.0
+        self.contact_max = err  # the largest offset from a target, unweighted
         r.append(W["contact"] * np.ravel(rc))
         r.append(W["ground"] * np.asarray(rg))
         r.append(W["grf"] * np.asarray(rf))
@@ -701,7 +704,7 @@ def main():
             np.save(a.x_out, x)
     prob.report(x, f"optimized ({time.time() - t0:.0f} s)")
     prob.residuals(x)
-    print("  loaded points off their footprints by at most %.2e m" % prob.contact_max)
+    print("  loaded points off their targets by at most %.2e m" % prob.contact_max)
     ph = F.ts / base.T
     met = np.array([m_ for _, m_ in prob.sched])
     heel = np.array([h_ for h_, _ in prob.sched])
@@ -718,7 +721,7 @@ def main():
             W2[k_] = float(v)
         prob2 = Problem(base, S, W2)
         prob2.report(xs, f"spline fit ({S.n_params} parameters)")
-        print("  loaded points off their footprints by at most %.2e m; RMS jerk %.3g" % (
+        print("  loaded points off their targets by at most %.2e m; RMS jerk %.3g" % (
             prob2.contact_max, np.sqrt(np.mean(S.regularizer(xs) ** 2))))
         if a.refine_load:
             xs = np.load(a.refine_load)
@@ -731,7 +734,7 @@ def main():
             if a.refine_out:
                 np.save(a.refine_out, xs)
         prob2.report(xs, f"refined ({time.time() - t0:.0f} s)")
-        print("  loaded points off their footprints by at most %.2e m; RMS jerk %.3g" % (
+        print("  loaded points off their targets by at most %.2e m; RMS jerk %.3g" % (
             prob2.contact_max, np.sqrt(np.mean(S.regularizer(xs) ** 2))))
         F, x, a.direct = S, xs, True
     d = OptimizedDesign(model, p)
