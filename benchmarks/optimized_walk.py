@@ -136,6 +136,7 @@ at 1 % BW shared by two points is 2.4 mm), which a C² spline cannot follow exac
 measured from the switch-on load would start at 0.
 """
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -153,6 +154,7 @@ from gait_support.findings import check  # noqa: E402
 from gait_support.simulate import (LEG_ROLES, WalkDesign, _smoothstep, simulate_walk,  # noqa
                                    summarize)
 from gait_support.summary import collect  # noqa: E402
+from gait_support.walk_series import FourierWalk  # noqa: E402
 
 
 class _Series:
@@ -640,6 +642,18 @@ def pitch_from(F: Fourier, x, d: WalkDesign, sched_ph, stance):
     return pitch
 
 
+def write_series(F: Fourier, x, d: WalkDesign, path):
+    """The Fourier solution as a walk-series file (gait_support.walk_series.FourierWalk)."""
+    Cf, H = F.coeffs(x), F.H
+    rate = np.zeros(F.n)
+    rate[F.tx] = d.trans_sign[0] * d.v
+    fw = FourierWalk(d.model.coordinates, d.T, Cf[:, 1:H + 1], Cf[:, H + 1:], Cf[:, 0], rate)
+    made_by = "PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py " + " ".join(sys.argv[1:])
+    Path(path).write_text(json.dumps(fw.to_dict(made_by), indent=1) + "\n")
+    q = fw.evaluate(F.ts)[0]
+    print(f"  {path}: the series (max |q − the optimization's| {np.abs(q - F.q(x)).max():.1e})")
+
+
 def main():
     ap = variant_arguments(argparse.ArgumentParser())
     ap.set_defaults(join="spline")
@@ -651,6 +665,9 @@ def main():
     ap.add_argument("--load-x", default=None)
     ap.add_argument("--init-x", default=None)
     ap.add_argument("--x-out", default=None, help="save the optimized parameters (.npy)")
+    ap.add_argument("--walk-out", default=None, help="write the optimized Fourier series as a "
+                    "walk-series file (JSON, gait_support.walk_series; the bundled walk's is "
+                    "gait_support/data/optimized_walk.json)")
     ap.add_argument("--debug", action="store_true")
     ap.add_argument("--direct", action="store_true", help="the optimized series as the walk")
     ap.add_argument("--drop", type=float, default=0.0, help="m, the pelvis lowered for reach")
@@ -703,6 +720,8 @@ def main():
         if a.x_out:
             np.save(a.x_out, x)
     prob.report(x, f"optimized ({time.time() - t0:.0f} s)")
+    if a.walk_out:
+        write_series(F, x, base, a.walk_out)
     prob.residuals(x)
     print("  loaded points off their targets by at most %.2e m" % prob.contact_max)
     ph = F.ts / base.T

@@ -296,11 +296,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None, help="s (default: one gait cycle)")
     s.add_argument("--rate", type=float, default=200.0, help="Hz")
     s.add_argument("--speed", type=float, default=None,
-                   help="m/s (default: the construction's, 1.1 for both)")
-    s.add_argument("--construction", default="grf", choices=("grf", "kinematics"),
-                   help="grf: the designed vertical GRF first, the stance legs by IK (the bundled "
-                   "walk); kinematics: the normative angles first, the GRF from the COM "
-                   "(experimental, see gait_support/simulate.py)")
+                   help="m/s (default and, for the optimized walk, only: 1.1)")
+    s.add_argument("--construction", default="optimized",
+                   choices=("optimized", "grf", "kinematics"),
+                   help="optimized: the kinematics of one optimization over the cycle, stored "
+                   "(the bundled walk); grf: the designed vertical GRF first, the stance legs by "
+                   "IK; kinematics: the normative angles first, the GRF from the COM (see "
+                   "gait_support/simulate.py)")
     s.set_defaults(func=cmd_simulate)
 
     cc = sub.add_parser("compare-contact", help="one trial decomposed with the three contact "

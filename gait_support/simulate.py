@@ -831,6 +831,7 @@ class WalkDesign:
             if self.idx[r] is None:
                 raise ValueError(f"{model.name}: no pelvis coordinate for {r}")
         self.n = n
+        self.series = None  # the optimized construction's FourierWalk
         legs = dict(NORMATIVE_LEG)
         if params.knee_loading_extra:
             # more knee flexion in loading response: a bump 0 → extra → 0 over 0–30 % of the cycle
@@ -1572,7 +1573,9 @@ class WalkDesign:
         self.spline = make_interp_spline(x, Y, k=5, bc_type="periodic")
 
     def evaluate(self, t):
-        """q, q̇, q̈ at time(s) t (exact derivatives of the splines)."""
+        """q, q̇, q̈ at time(s) t (exact derivatives of the splines, or of the series)."""
+        if self.series is not None:
+            return self.series.evaluate(t)
         t = np.atleast_1d(np.asarray(t, float))
         tt = np.mod(t, self.T)
         q, qd, qdd = self.spline(tt), self.spline(tt, 1), self.spline(tt, 2)
@@ -1803,12 +1806,34 @@ class WalkDesign:
         self.com_target = C
         return self
 
+    def _build_optimized(self, path=None):
+        """The optimized construction: the kinematics are the stored Fourier series (every
+        coordinate over the cycle, gait_support.walk_series); the loaded point sets follow this
+        design's schedule, the forces the same static optimization as the other constructions."""
+        from .walk_series import DATA_FILE, FourierWalk, WalkSeriesError
+        path = DATA_FILE if path is None else path
+        fw = FourierWalk.load(path, self.model.coordinates)
+        j = self.trans_idx[0]
+        if abs(fw.T - self.T) > 1e-9 or abs(fw.r[j] - self.trans_sign[0] * self.v) > 1e-9:
+            raise WalkSeriesError(f"{path}: field 'period' {fw.T:g} s and pelvis_tx 'rate' "
+                             f"{fw.r[j]:g} m/s are this walk's only (asked for a cycle of "
+                             f"{self.T:g} s at {self.v:g} m/s)")
+        N = self.p.grid
+        self.ts = np.arange(N) * self.T / N
+        self._mtp0()
+        self.series = fw
+        self.Q = fw.evaluate(self.ts)[0]
+        return self
+
     def build(self, verbose: bool = False, strict: bool = True):
         p, T, m = self.p, self.T, self.model
         if p.construction == "kinematics":
             return self._build_kinematics(verbose, strict)
+        if p.construction == "optimized":
+            return self._build_optimized()
         if p.construction != "grf":
-            raise ValueError(f"construction: 'grf' or 'kinematics', not {p.construction!r}")
+            raise ValueError(f"construction: {', '.join(map(repr, CONSTRUCTIONS))}, not "
+                             f"{p.construction!r}")
         N = p.grid
         ts = np.arange(N) * T / N
         self.ts = ts
@@ -2066,28 +2091,37 @@ KINEMATICS_PRESET = dict(construction="kinematics", speed=1.1, pelvis_tilt_offse
                          height_harmonics=4, height_drop=0.012, com_harmonics=10)
 
 
-def walk_parameters(construction: str = "grf", speed: float | None = None) -> WalkParameters:
-    """The default parameters of a construction ("grf": the bundled walk; "kinematics":
-    :data:`KINEMATICS_PRESET`), with the speed (m/s) if given."""
-    if construction == "grf":
+#: the constructions, the bundled walk's first
+CONSTRUCTIONS = ("optimized", "grf", "kinematics")
+
+
+def walk_parameters(construction: str = "optimized",
+                    speed: float | None = None) -> WalkParameters:
+    """The default parameters of a construction ("optimized": the bundled walk, its kinematics
+    stored (1.1 m/s only); "grf"; "kinematics": :data:`KINEMATICS_PRESET`), with the speed (m/s)
+    if given."""
+    if construction == "optimized":
+        p = WalkParameters(construction="optimized")
+    elif construction == "grf":
         p = WalkParameters()
     elif construction == "kinematics":
         p = WalkParameters(**KINEMATICS_PRESET)
     else:
-        raise ValueError(f"construction: 'grf' or 'kinematics', not {construction!r}")
+        raise ValueError(f"construction: {', '.join(map(repr, CONSTRUCTIONS))}, not "
+                         f"{construction!r}")
     return p if speed is None else replace(p, speed=float(speed))
 
 
 def simulate_walk(model: Model | None = None, duration: float | None = None, rate: float = 200.0,
                   speed: float | None = None, params: WalkParameters | None = None,
                   verbose: bool = False, design: WalkDesign | None = None,
-                  construction: str = "grf") -> list[GaitState]:
+                  construction: str = "optimized") -> list[GaitState]:
     """Simulate normal walking on ``model`` (default: the embedded default model).
 
     duration: s of states (default: one gait cycle extended so each foot's whole stance is in,
-    ~1.25 s); rate: Hz; speed: m/s (default: the construction's, 1.1 for both);
-    construction: "grf" or "kinematics" (see the module docstring; ignored when ``params`` is
-    given). The states start at the instant just before right heel strike, time 0.
+    ~1.25 s); rate: Hz; speed: m/s (default: the construction's, 1.1 for all three; the
+    optimized walk has no other); construction: "optimized", "grf" or "kinematics" (see the
+    module docstring; ignored when ``params`` is given). The states start at the instant just before right heel strike, time 0.
     """
     if model is None:
         from .model import load_model
@@ -2132,8 +2166,8 @@ def simulate_walk(model: Model | None = None, duration: float | None = None, rat
 
 def main_simulate(output_path, duration: float | None = None, rate: float = 200.0,
                   speed: float | None = None, model=None, verbose: bool = True,
-                  construction: str = "grf") -> list[GaitState]:
-    """``gait-support simulate --output bags/<name>.mcap [--construction kinematics]``: simulate
+                  construction: str = "optimized") -> list[GaitState]:
+    """``gait-support simulate --output bags/<name>.mcap [--construction grf]``: simulate
     the walk and write its states (MCAP through :func:`gait_support.bag.write_states`; ``.npz``
     for a path ending in .npz)."""
     import os

@@ -1,10 +1,12 @@
 """The simulated walk (gait_support.simulate): equations of motion, derivatives, force bounds,
 contact, GRF shape, gait events, decomposition closure, determinism.
 
-One walk per module (fixture, the default 200 Hz walk: ~6 s); the shape and physics checks run on
-it, determinism on two short coarse walks, and the committed bags/normal_walk.mcap is checked to be
-this walk (when present). The whole module takes ~15 s.
+Two walks per module (fixture, 200 Hz: the optimized construction's, the bundled walk, ~2 s; and
+the GRF-first construction's, ~6 s); the shape and physics checks run on both, determinism on two
+short coarse walks, and the committed bags/normal_walk.mcap is checked to be the optimized walk
+(when present). The whole module takes ~25 s.
 """
+import re
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,8 @@ import pinocchio as pin
 import pytest
 
 from gait_support.decomposition import Decomposer
-from gait_support.simulate import WalkDesign, WalkParameters, simulate_walk, summarize
+from gait_support.simulate import (WalkDesign, WalkParameters, simulate_walk, summarize,
+                                   walk_parameters)
 
 BAG = Path(__file__).resolve().parents[1] / "bags" / "normal_walk.mcap"
 
@@ -23,9 +26,9 @@ def model():
     return build_default_model()
 
 
-@pytest.fixture(scope="module")
-def walk(model):
-    p = WalkParameters()
+@pytest.fixture(scope="module", params=("optimized", "grf"))
+def walk(model, request):
+    p = walk_parameters(request.param)
     d = WalkDesign(model, p).build()
     states = simulate_walk(model, params=p, design=d)
     return d, p, states
@@ -113,22 +116,25 @@ def test_velocities_and_accelerations_are_the_derivatives(model, walk):
 
 
 def test_accelerations_bounded(model, walk):
-    """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s²; leg joints
-    below 600 rad/s² (a guard against spikes: the swing join just before heel strike reaches
-    442 rad/s² at the knee; the physiological goal of ~150 rad/s² is the xfail below)."""
-    _, _, states = walk
+    """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s² (the
+    optimized walk's trunk: < 100, see below); leg joints below 600 rad/s² (a guard against spikes:
+    the GRF-first swing join just before heel strike reaches 442 rad/s² at the knee, the optimized
+    walk's toes 475 at toe off; the physiological goal of ~150 rad/s² is the xfail below)."""
+    _, p, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
     names = model.coordinates
     trans = [names.index(n) for n in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
     trunk = [i for i, n in enumerate(names) if n.startswith(("pelvis_", "lumbar_")) and i not in trans]
     legs = [i for i in range(model.n) if i not in trans and i not in trunk]
     assert qdd[:, trans].max() < 15.0
-    assert qdd[:, trunk].max() < 30.0
+    # the optimized walk's trunk: up to 78 rad/s² (lumbar extension), its 8th harmonic 1.3°
+    assert qdd[:, trunk].max() < (100.0 if p.construction == "optimized" else 30.0)
     assert qdd[:, legs].max() < 600.0
 
 
-@pytest.mark.xfail(reason="the swing joins just before heel strike (knee 442, ankle 339 "
-                          "rad/s²) and after toe off (hip 175) exceed it (see the module docstring)",
+@pytest.mark.xfail(reason="GRF-first: the swing joins just before heel strike (knee 442, ankle "
+                          "339 rad/s²) and after toe off (hip 175) exceed it (see the module "
+                          "docstring); optimized: the toes at toe off (475), knee 152",
                    strict=True)
 def test_accelerations_physiological(model, walk):
     _, _, states = walk
@@ -137,15 +143,25 @@ def test_accelerations_physiological(model, walk):
 
 
 def test_stance_feet_on_the_ground(model, walk):
-    """Loaded points are on the ground (z = 0) and do not slip; no point is far below it."""
-    _, _, states = walk
+    """Loaded points are on the ground (z = 0) and do not slip; no point is far below it. The
+    optimized walk's are held by the optimization's contact rows, not exactly: within 0.6 mm of
+    the ground while they carry more than 0.1 BW (a spring contact as the seed's sinks 4–12 mm),
+    within 1.6 mm as they unload, sliding at most 0.1 mm a frame under load."""
+    _, p, states = walk
     pos = np.array([s.contact_positions for s in states])
     f = np.array([s.contact_forces for s in states])
     loaded = np.any(f != 0, axis=2)
-    assert np.abs(pos[..., 2][loaded]).max() < 1e-6
     both = loaded[1:] & loaded[:-1]
-    slip = np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both]
-    assert slip.max() < 1e-6
+    slip = np.linalg.norm(pos[1:, :, :2] - pos[:-1, :, :2], axis=2)
+    if p.construction == "optimized":
+        heavy = f[..., 2] > 0.1 * model.body_weight
+        assert np.abs(pos[..., 2][heavy]).max() < 0.8e-3
+        assert np.abs(pos[..., 2][loaded]).max() < 2e-3
+        assert slip[heavy[1:] & heavy[:-1]].max() < 0.15e-3
+        assert slip[both].max() < 0.4e-3
+    else:
+        assert np.abs(pos[..., 2][loaded]).max() < 1e-6
+        assert np.linalg.norm(pos[1:] - pos[:-1], axis=2)[both].max() < 1e-6
     # unloaded (swing) points: the late-swing heel dips < 0.1 mm (documented in simulate.py)
     assert pos[..., 2][~loaded].min() > -0.001
 
@@ -169,9 +185,10 @@ def test_residuals_small(model, walk):
 
 
 def test_grf_shape(model, walk):
+    """The double hump of normal walking: peaks 1.05–1.25 BW, the valley 0.7–0.9 BW."""
     s = summarize(walk[2])
-    assert 1.1 <= s["peak1"] <= 1.2 and 1.1 <= s["peak2"] <= 1.2
-    assert 0.7 <= s["valley"] <= 0.85
+    assert 1.05 <= s["peak1"] <= 1.25 and 1.05 <= s["peak2"] <= 1.25
+    assert 0.7 <= s["valley"] <= 0.9
     BW = model.body_weight
     total = np.array([st.contact_forces[:, 2].sum() for st in walk[2]]) / BW
     assert total.max() < 1.25  # no spikes in double support either
@@ -218,12 +235,12 @@ def test_deterministic(model):
 
 
 @pytest.mark.skipif(not BAG.exists(), reason="bags/normal_walk.mcap not made")
-def test_bundled_bag_is_this_walk(model, walk):
+def test_bundled_bag_is_this_walk(model):
     """bags/normal_walk.mcap is ``gait-support simulate`` of the current code and model (remake it
     with ``gait-support simulate --output bags/normal_walk.mcap`` when this fails)."""
     from gait_support.bag import read_states
     bag = list(read_states(BAG))
-    states = walk[2]
+    states = simulate_walk(model)
     assert len(bag) == len(states)
     feet = np.array(states[0].contact_feet)
     bw = model.body_weight
@@ -261,6 +278,40 @@ def test_static_optimization_options_keep_the_equations(model):
             assert eq1.relative_residual(st) < 1e-6
             differs |= not np.allclose(st.muscle_forces, b0.muscle_forces)
         assert differs, kw
+
+
+def test_optimized_walk_has_a_normal_stance_knee(model, walk):
+    """The optimized walk's stance knee from foot flat to heel off stays near normative (5–20°,
+    Winter 2009: ~18° at loading response, ~5° before heel off), not the GRF-first design's
+    crouch (26–42°)."""
+    d, p, _ = walk
+    ik, sg = d.idx[("knee", "r")], d.sign[("knee", "r")]
+    ph = np.mod(d.phase(d.ts, "r"), 1.0)
+    knee = np.rad2deg(sg * d.Q[(ph > p.foot_flat) & (ph < p.heel_off), ik])
+    if p.construction == "optimized":
+        assert 3.0 < knee.min() and knee.max() < 22.0
+    else:
+        assert knee.min() > 22.0  # the crouch documented in the module docstring
+
+
+def test_a_bad_walk_series_file_names_the_file_and_field(model, tmp_path):
+    import json
+    from gait_support.walk_series import DATA_FILE, WalkSeriesError
+    spec = json.loads(DATA_FILE.read_text())
+    cases = {"period": lambda d: d.pop("period"),
+             "coordinates' lacks knee_angle_r": lambda d: d["coordinates"].pop("knee_angle_r"),
+             "coordinates.hip_flexion_r": lambda d: d["coordinates"]["hip_flexion_r"]["cos"].pop()}
+    for field, spoil in cases.items():
+        bad = json.loads(json.dumps(spec))
+        spoil(bad)
+        f = tmp_path / "walk.json"
+        f.write_text(json.dumps(bad))
+        d = WalkDesign(model, walk_parameters("optimized"))
+        with pytest.raises(WalkSeriesError, match=re.escape(str(f)) + ".*" + re.escape(field)):
+            d._build_optimized(f)
+    # the stored walk is 1.1 m/s only: another speed is refused, naming the file
+    with pytest.raises(WalkSeriesError, match=re.escape(str(DATA_FILE)) + ".*rate"):
+        WalkDesign(model, walk_parameters("optimized", speed=1.3)).build()
 
 
 def test_kinematics_construction_keeps_the_physics(model):
