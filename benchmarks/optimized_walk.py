@@ -283,6 +283,7 @@ SINK = False  # the loaded points sunk by the spring law at their designed load 
 ADD_OFFSET = 0.0  # deg taken from the hips' normative adduction (--add-offset)
 COP_LEAD = 0.0  # m, the COP target's forward shift in early stance (--cop-lead)
 FY_PEAK = 0.05  # BW, the medial GRF target's peak per foot (weight "fy")
+MTP_MAX = np.deg2rad(50.0)  # the MTP extension above which weight "mtp" counts (--mtp-max)
 
 
 class PeriodicSpline(_Series):
@@ -527,10 +528,14 @@ class Problem:
         r.append(W["cop"] * np.ravel(rp))
         r.append(W.get("fx", 0.0) * np.asarray(rx))
         r.append(W.get("fy", 0.0) * np.asarray(ry))
+        # the MTP's extension beyond MTP_MAX (weight "mtp", off by default; rad): its ligament
+        # holds 35 N·m at 45°, 210 at 55°
+        jm = d.idx[("mtp", "r")]
+        r.append(W.get("mtp", 0.0) * np.maximum(d.sign[("mtp", "r")] * Q[:, jm] - MTP_MAX, 0.0))
         r.append(W["ridge"] * F.regularizer(x))
         self.row_nodes = np.concatenate([np.repeat(np.arange(F.N), len(self.track)), nc, ng,
                                          np.arange(F.N), np_, np.arange(F.N),
-                                         np.arange(F.N)]).astype(int)
+                                         np.arange(F.N), np.arange(F.N)]).astype(int)
         return np.concatenate(r)
 
     def sparsity(self, x):
@@ -690,7 +695,10 @@ def main():
                     "normative adduction")
     ap.add_argument("--cop-lead", type=float, default=COP_LEAD, help="m, the COP target moved "
                     "forward in early stance (a sin² bump over the first 0.45 of each stance)")
+    ap.add_argument("--mtp-max", type=float, default=50.0, help="deg, the MTP extension "
+                    "above which the weight 'mtp' counts")
     a = ap.parse_args()
+    globals()["MTP_MAX"] = np.deg2rad(a.mtp_max)
     globals()["FX_SPLIT"] = a.fx_split
     globals()["COP_LEAD"] = a.cop_lead
     globals()["FX_PEAK_AT"] = a.fx_peak_at

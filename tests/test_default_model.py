@@ -404,12 +404,14 @@ def test_ligaments_limit_every_joint_and_stay_quiet_in_range(model):
     for c, x in by_coord.items():
         assert x.lower < 0 <= x.upper  # neutral (0) is inside the range
         assert 0.5 <= x.k_lower <= 10 and 0.5 <= x.k_upper <= 10  # a few N m at the limit
-        assert 5 <= x.b_lower <= 30 and 5 <= x.b_upper <= 30
-        # resists beyond the limits, near zero mid-range
+        # resists beyond the limits
         assert _lig_torque(x, x.lower - 0.1) > 2 * x.k_lower
+        if c.startswith("mtp_angle"):
+            continue  # the soft extension ligament of the toes: the next test
         assert _lig_torque(x, x.upper + 0.1) < -2 * x.k_upper
+        assert 5 <= x.b_lower <= 30 and 5 <= x.b_upper <= 30
         mid = 0.5 * (x.lower + x.upper)
-        assert abs(_lig_torque(x, mid)) < 0.1
+        assert abs(_lig_torque(x, mid)) < 0.1  # near zero mid-range
     # the knee cannot hyperextend much; flexion to beyond 90° is free
     knee = by_coord["knee_angle_r"]
     assert math.radians(-5) <= knee.upper <= math.radians(10)
@@ -418,14 +420,19 @@ def test_ligaments_limit_every_joint_and_stay_quiet_in_range(model):
 
 def test_mtp_ligament_carries_the_toe_load_after_metatarsal_off(model, standing):
     """Seed: from MO to TO the mtp ligaments generate all the support. At 30° of mtp extension the
-    ligament must balance a toe force of 0.15 BW acting at the toe point's lever about the mtp axis."""
+    ligament must balance a toe force of 0.15 BW acting at the toe point's lever about the mtp
+    axis; it must not stop the toes' push-off extension (≤ 50 N m at 65°: the optimized walk's
+    toe off; a person's passive extension reaches 60–90°) yet limit it (≥ 100 N m at 90°). One
+    exponential that soft leaves ~1.5 N m of toe flexion at neutral (< 2 asserted)."""
     for s in "rl":
         lig = next(x for x in model.ligaments if x.coordinate == f"mtp_angle_{s}")
         toe = next(c for c in model.contacts if c.foot == s and c.role == "toe")
         lever = abs(toe.location[0])  # forward distance of the toe point from the mtp centre
         need = 0.15 * model.body_weight * lever
         assert -_lig_torque(lig, math.radians(30)) >= need
-        assert abs(_lig_torque(lig, 0.0)) < 0.5  # but free at neutral
+        assert -_lig_torque(lig, math.radians(65)) <= 50.0
+        assert -_lig_torque(lig, math.radians(90)) >= 100.0
+        assert abs(_lig_torque(lig, 0.0)) < 2.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -573,7 +580,8 @@ def test_mtp_ligament_supports_the_body_when_only_the_toe_is_down(model, standin
     mtp ligaments generating all of that foot's support. Through the engine: with the right toe
     (0.2 BW) and the left foot down, the ligaments' vertical force on the right foot is small with
     the mtp neutral and grows to a sizeable share of the body weight as the mtp extends, while
-    gravity gives that foot next to nothing (the leg pivots about the toe)."""
+    gravity gives that foot next to nothing (the leg pivots about the toe). (With the mtp neutral
+    the soft ligament's 1.5 N m still presses the toe: ~0.02 BW.)"""
     BW = model.body_weight
     names = ["toe_r"] + [c.name for c in model.contacts if c.foot == "l"]
     pts = [next(c for c in model.contacts if c.name == n) for n in names]
@@ -593,6 +601,6 @@ def test_mtp_ligament_supports_the_body_when_only_the_toe_is_down(model, standin
         assert res.enforced_points[0] == "toe_r"
         support[mtp] = res.fz_right[lig]
         assert abs(res.fz_right[grav]) < 0.02 * BW
-    assert abs(support[0]) < 0.02 * BW
+    assert abs(support[0]) < 0.03 * BW
     assert support[0] < support[20] < support[30]
     assert support[30] > 0.15 * BW
