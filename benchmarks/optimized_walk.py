@@ -1,5 +1,20 @@
-"""Issue 9 experiment: the walk's kinematics chosen by one optimization over the whole cycle
-instead of by construction (not the bundled walk; nothing in the package uses it).
+"""Issue 9: the walk's kinematics chosen by one optimization over the whole cycle instead of by
+construction. Since the ninth session its solution is the bundled walk: ``--walk-out`` writes the
+Fourier series that ``gait-support simulate`` (construction "optimized") reads, and the package
+uses nothing else from this script. The bundled series were made by
+
+    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --heel-back -0.03 --direct \
+        --x-out X7.npy                                                          # ~80 s
+    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --w fx=20 --w fy=20 \
+        --cop-lead 0.045 --fx-peak 0.08 --fx-peak-at 0.12 --fx-split 0.45 --direct \
+        --init-x X7.npy --walk-out gait_support/data/optimized_walk.json      # ~45 s
+
+(10 of 10 on today's model; remade, the series agree to 3e-8 rad). The default model changed in
+the ninth session: its heel points are 3 cm further back (so ``--heel-back 0.03`` in the notes
+below is today's ``--heel-back 0``, and their ``--heel-back 0`` today's ``-0.03``) and the toes'
+extension ligament is softer; the eighth session's numbers below were measured with the former
+model. ``--w mtp=W --mtp-max A`` (ninth session) adds the squared excess of the MTP's extension
+over A degrees (results in bags/README.md).
 
 1. Fourier series (``--harmonics``, 10) of every coordinate, the left side the right one half a
    cycle later (the pelvis' and trunk's lateral coordinates antisymmetric, the rest of period

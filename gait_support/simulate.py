@@ -2,8 +2,67 @@
 
 Issue 4 (simulated part). ``simulate_walk(model)`` returns a list of :class:`~.state.GaitState`;
 ``main_simulate(path)`` writes them to a bag (``gait-support simulate --output bags/walk.mcap``).
+Three constructions (``construction``, ``--construction``) make the kinematics; the forces are the
+same static optimization for all three (step 5 below). Deterministic: no random numbers anywhere.
 
-Route (deterministic; no random numbers anywhere):
+**The optimized construction: the bundled walk** (``construction="optimized"``, the default;
+issue 9). The kinematics of one gait cycle are one Fourier series per coordinate (10 harmonics,
+the left side the right one half a cycle later), stored in ``gait_support/data/optimized_walk.json``
+and evaluated by :class:`~.walk_series.FourierWalk` (q̇, q̈ exact derivatives). They come from one
+least-squares optimization over the cycle, ``benchmarks/optimized_walk.py`` (the command that
+remade the file to 3e-8 rad is in its ``made_by`` field; ~2 min), whose targets on 110 times of
+the cycle are: every leg, pelvis and trunk angle near the normative curves of step 1; the stance
+feet's loaded points (this design's schedule) on their footprints and no point below the ground;
+and the whole body's momentum (Pinocchio's centroidal dynamics) giving the designed double-hump
+vertical GRF, a centre of pressure 4.5 cm ahead of the design's in early stance, a fore-aft GRF per
+foot that brakes to −0.08 BW at 0.12 of the stance and propels after 0.45 of it, and a 0.05 BW
+medial force. The first guess is the GRF-first construction; the optimization ran in two stages
+(without, then with the horizontal-force targets). 1.1 m/s, 1.1 s cycle only (another speed is
+refused). Measured on it (``summarize``, the actuators; right foot): vertical GRF peaks 1.19 /
+1.09 BW, valley 0.85 BW, at most 0.023 BW change per frame; pelvis residual RMS 0.46 % BW
+(largest: tilt 19 N m, tx 18 N); largest reserves hip flexion 46 N m, mtp 38, hip adduction 21;
+equations of motion to round-off. Stance knee 6° at heel strike, 7–18° from foot flat to heel
+off, 25° at 0.55 of the cycle (normative 4 / 19 / 5 / 21°); swing knee peak 62°. The loaded points
+are held by the optimization's contact rows, not exactly: within 0.57 mm of the ground while they
+carry more than 0.1 BW (a spring contact as the seed's sinks 4–12 mm under such loads), within
+1.6 mm as they unload (a metatarsal point at toe off), sliding at most 0.09 mm a frame under
+load (0.29 mm lightly loaded); swing points at most 0.17 mm below the ground. The decomposition's
+inertial term (Eq. 7) carries those accelerations (≤ 0.06 BW) and the contributions sum to the
+GRF to 2e-14 BW. Not normal: the toes extend to 65° at toe off (a person's 40–55°; the mtp
+ligament is soft enough for it, see the model's notes), the lumbar joint accelerates at up to
+78 rad/s² (a 1.3° ripple at the 8th harmonic that the optimization uses for its GRF and COP
+targets: penalizing high harmonics 100 times more lowers it to 65 and loses the first peak), and
+the right foot's single-support braking is half a person's (the braking impulse moves into the
+first 0.05 of the stance).
+
+The seed's findings on it (``gait-support decompose bags/normal_walk.mcap -o x.mcap &&
+gait-support check-findings x.mcap``; right foot, the left the same): 10 of 10 — DF give most
+support before foot flat (0.42 BW mean); the first peak (1.19 BW) VAS 0.40, GMEDP 0.16, GMAX 0.16
+BW (GMEDA 0.13 next), 61 %; mid-stance GMED 0.28 + gravity 0.25 BW against VAS 0.17; SOL+GAS 87 % of
+the second peak; SOL/GAS 1.32 (SOL 0.41, GAS 0.31 BW over HO→TO); gravity ≤ 0.34 BW, 0.05 BW
+before foot flat and 0.04 after heel off; velocity forces mean −0.014 BW, largest 0.042;
+contralateral ≤ 13 % (ADD_l, mid-stance); muscles + ligaments 57–99 % (10th–90th percentile).
+The margins are thin: SOL/GAS 1.32 against the check's 1.3, contralateral 13 against 15 %, GMAX
+over GMEDA by 0.03 BW at the first peak (subject01's own margin is 0.01), muscles + ligaments 99
+against 100 %. Soleus over gastrocnemius is the force estimate's more than the walk's: per newton
+the two give nearly the same support in late stance (0.34 against 0.31 / 0.28 N/N), so at equal
+activations soleus gives 2.0 times gastrocnemius, the seed's ratio; static optimization activates
+gastrocnemius ~1.45 times soleus there (0.43 against 0.30) because the late-stance knee needs a
+flexor moment (−0.5 N·m/kg at half the stance; subject01 −0.4 to −0.7), and on subject01's walk it
+gives SOL/GAS 0.78. With the toes' former stiffer ligament the same kinematics met 9 (SOL/GAS 1.26,
+an 815 N m mtp reserve at toe off). Variants (numbers in bags/README.md): the same options from
+another start meet 8; made exact (``--refine``, loaded points within 18 µm) 8, the first peak lost
+on the foot-flat frame; the toes held below 45–57° (weight ``mtp``) 8–9, the contralateral share
+rising to 14–29 %.
+
+**The GRF-first construction** (``construction="grf"``; the bundled walk until the ninth session).
+In what follows about it, "the bundled walk" means that walk, measured on the default model as it
+then was: the heel points 2 cm behind the subtalar point (now 5 cm, at the heel's end) and the
+stiffer toe ligament. With today's model it meets 8 of 10 (``benchmarks/swing_sweep.py``):
+heel-strike gravity is now met (0.09 BW) and SOL/GAS 2.71; missed are the first peak (VAS,
+GMEDP, DF; GMAX fifth, 0.04 BW) and mid-stance (VAS 0.48 > GMED 0.20 BW), its crouched knee's.
+
+Route of the GRF-first construction:
 
 1. **Normative kinematics.** Sagittal hip, knee and ankle angles, hip ab/adduction and rotation and
    the pelvis' tilt, obliquity and rotation are smooth periodic functions of gait-cycle phase
@@ -61,8 +120,8 @@ threshold) until their share of the foot's load falls below it before heel off; 
 from soon after foot flat until toe off; the toe point touches the ground but is not loaded (so no
 metatarsal-off phase; the MTP ligament's moment in late stance is taken by the mtp reserve).
 
-**The bundled walk** ``bags/normal_walk.mcap`` was made with
-``.venv/bin/gait-support simulate --output bags/normal_walk.mcap`` (defaults: default model,
+**The GRF-first walk** (then ``bags/normal_walk.mcap``; now ``.venv/bin/gait-support simulate
+--construction grf --output walk.mcap``; defaults: default model,
 1.1 m/s, 1.1 s cycle (109 steps/min, 0.605 m steps), 200 Hz, 251 states over 1.25 s from just
 before right heel strike; ~10 s on one core, most of it the design). Its numbers (right foot;
 ``summarize`` and the actuators): vertical GRF peaks 1.18 / 1.17 BW, mid-stance valley 0.80 BW,
@@ -92,7 +151,7 @@ toward the double support while the normative late-stance leg, knee 5–10°, wo
 leading leg's reach at heel strike caps the double-support height). At 1.3 m/s those heights rose
 5.6 cm from heel strike to mid-stance against the GRF's 3.2 cm.
 
-Static-optimization options (``WalkParameters``; the defaults make the bundled walk):
+Static-optimization options (``WalkParameters``; the defaults make both walks):
 ``muscle_weighting`` = "strength" (the default: Σ w_i a_i² with w_i ∝ F_max,i, i.e.
 Σ F_i²/F_max,i — see :func:`muscle_weights`: it does not change when a muscle is modelled as
 several actuators, which the plain Σ a_i² does; this model has the vasti and soleus as one actuator
@@ -726,7 +785,9 @@ class WalkParameters:
     # construction order: "grf" (the vertical GRF designed, the COM its double integral, the
     # stance legs by IK from the pelvis) or "kinematics" (the normative angles first: the pelvis
     # height chosen per stance foot so that its leg's angles are nearest to normative, blended in
-    # double support; the vertical GRF then m(g + c̈_z) of the resulting COM)
+    # double support; the vertical GRF then m(g + c̈_z) of the resulting COM) or "optimized" (the
+    # kinematics stored as Fourier series, gait_support.walk_series: the bundled walk, made with
+    # walk_parameters("optimized"); only the loaded-point schedule and the forces' options apply)
     construction: str = "grf"
     # weights of the stance-leg angles' deviations from normative (kinematics construction):
     # hip flexion, adduction, rotation, knee, ankle, subtalar
