@@ -1877,8 +1877,8 @@ class WalkDesign:
         j = self.trans_idx[0]
         if abs(fw.T - self.T) > 1e-9 or abs(fw.r[j] - self.trans_sign[0] * self.v) > 1e-9:
             raise WalkSeriesError(f"{path}: field 'period' {fw.T:g} s and pelvis_tx 'rate' "
-                             f"{fw.r[j]:g} m/s are this walk's only (asked for a cycle of "
-                             f"{self.T:g} s at {self.v:g} m/s)")
+                                  f"{fw.r[j]:g} m/s are this walk's only (asked for a cycle of "
+                                  f"{self.T:g} s at {self.v:g} m/s)")
         N = self.p.grid
         self.ts = np.arange(N) * self.T / N
         self._mtp0()
@@ -2182,7 +2182,8 @@ def simulate_walk(model: Model | None = None, duration: float | None = None, rat
     duration: s of states (default: one gait cycle extended so each foot's whole stance is in,
     ~1.25 s); rate: Hz; speed: m/s (default: the construction's, 1.1 for all three; the
     optimized walk has no other); construction: "optimized", "grf" or "kinematics" (see the
-    module docstring; ignored when ``params`` is given). The states start at the instant just before right heel strike, time 0.
+    module docstring; ignored when ``params`` is given). The states start at the instant just
+    before right heel strike, time 0.
     """
     if model is None:
         from .model import load_model
