@@ -31,9 +31,11 @@ inertial term (Eq. 7) carries those accelerations (≤ 0.06 BW) and the contribu
 GRF to 2e-14 BW. Not normal: the toes extend to 65° at toe off (a person's 40–55°; the mtp
 ligament is soft enough for it, see the model's notes), the lumbar joint accelerates at up to
 78 rad/s² (a 1.3° ripple at the 8th harmonic that the optimization uses for its GRF and COP
-targets: penalizing high harmonics 100 times more lowers it to 65 and loses the first peak), and
+targets: penalizing high harmonics 100 times more lowers it to 65 and loses the first peak),
 the right foot's single-support braking is half a person's (the braking impulse moves into the
-first 0.05 of the stance).
+first 0.05 of the stance), and at foot flat the dorsiflexors reach their maximum force, the ankle
+and mtp reserves taking up to 5 / 7 N m (the actuators' share of the support averages +0.16 BW
+over HS→CTO; bags/README.md has the phases).
 
 The seed's findings on it (``gait-support decompose bags/normal_walk.mcap -o x.mcap &&
 gait-support check-findings x.mcap``; right foot, the left the same): 10 of 10 — DF give most
