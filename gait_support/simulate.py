@@ -53,8 +53,8 @@ gastrocnemius ~1.45 times soleus there (0.43 against 0.30) because the late-stan
 flexor moment (−0.5 N·m/kg at half the stance; subject01 −0.4 to −0.7), and on subject01's walk it
 gives SOL/GAS 0.78. With the toes' former stiffer ligament the same kinematics met 9 (SOL/GAS 1.26,
 an 815 N m mtp reserve at toe off). Variants (numbers in bags/README.md): the same options from
-another start meet 8; made exact (``--refine``, loaded points within 18 µm) 8, the first peak lost
-on the foot-flat frame; the toes held below 45–57° (weight ``mtp``) 8–9, the contralateral share
+another start meet 8 (former ligament); made exact (``--refine``, loaded points within 16 µm) 9,
+the first peak lost (GMAX 0 N on the frame after foot flat); the toes held below 45–57° (weight ``mtp``) 8–9, the contralateral share
 rising to 14–29 %.
 
 **The GRF-first construction** (``construction="grf"``; the bundled walk until the ninth session).
