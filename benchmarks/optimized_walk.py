@@ -543,8 +543,8 @@ class Problem:
         r.append(W["cop"] * np.ravel(rp))
         r.append(W.get("fx", 0.0) * np.asarray(rx))
         r.append(W.get("fy", 0.0) * np.asarray(ry))
-        # the MTP's extension beyond MTP_MAX (weight "mtp", off by default; rad): its ligament
-        # holds 35 N·m at 45°, 210 at 55°
+        # the MTP's extension beyond MTP_MAX (weight "mtp", off by default; rad): the former toe
+        # ligament held 58 N·m at 45°, 210 at 55° (today's: 16, 27)
         jm = d.idx[("mtp", "r")]
         r.append(W.get("mtp", 0.0) * np.maximum(d.sign[("mtp", "r")] * Q[:, jm] - MTP_MAX, 0.0))
         r.append(W["ridge"] * F.regularizer(x))

@@ -28,7 +28,7 @@ class WalkSeriesError(InputError):
 class FourierWalk:
     """q(t), q̇(t), q̈(t) of every model coordinate from the series' coefficients."""
 
-    def __init__(self, coordinates, period: float, cos, sin, mean, rate, source: str = ""):
+    def __init__(self, coordinates, period: float, cos, sin, mean, rate):
         self.coordinates = list(coordinates)
         self.T = float(period)
         self.A = np.asarray(cos, float)  # (n, H)
@@ -37,7 +37,6 @@ class FourierWalk:
         self.r = np.asarray(rate, float)  # (n,)
         self.H = self.A.shape[1]
         self.w = 2 * np.pi * np.arange(1, self.H + 1) / self.T
-        self.source = source
 
     @classmethod
     def load(cls, path=DATA_FILE, coordinates=None) -> "FourierWalk":
@@ -74,7 +73,7 @@ class FourierWalk:
             r.append(rt)
         if not T > 0:
             raise WalkSeriesError(f"{path}: field 'period' must be > 0, not {T}")
-        return cls(names, T, A, B, a0, r, source=str(spec.get("made_by", path)))
+        return cls(names, T, A, B, a0, r)
 
     def to_dict(self, made_by: str = "") -> dict:
         return {"made_by": made_by, "period": self.T, "harmonics": self.H,

@@ -124,7 +124,7 @@ def test_hip_and_knee_extensors_make_the_first_peak(series):
 def test_gluteus_medius_with_gravity_carry_mid_stance(series):
     """Seed §3: from contralateral toe off to heel off gluteus medius (anterior + posterior) is the
     largest muscle group and with gravity carries more than half the foot's GRF (here GMED 0.28 +
-    gravity 0.25 BW; next VAS 0.17 BW, the knee near its normative 5–15°)."""
+    gravity 0.25 BW; next VAS 0.17 BW, with the knee at 7–18°)."""
     from gait_support.findings import _events_of
     from gait_support.summary import MAJOR
     bw = series.layout.body_weight
@@ -173,9 +173,9 @@ def test_soleus_gives_twice_gastrocnemius_at_equal_activation(series):
 
 def test_muscles_carry_most_of_the_support(series):
     """Seed §3: muscles (with ligaments) give most of the vertical GRF in stance (50–95 %).
-    Asserted: the findings line's band, the seed's read with 5 points of tolerance, over the 10th
-    to 90th percentile of the loaded stance frames: at least 45 % (here 57 %: gravity's 0.34 BW in
-    mid-stance) and at most 100 % (here 99 %, a thin margin; median 91 %)."""
+    Asserted over the 10th to 90th percentile of the loaded stance frames: at least the seed's
+    50 % (here 57 %: gravity's 0.34 BW in mid-stance) and at most the findings line's 100 % (here
+    99 %, a thin margin; median 91 %)."""
     bw = series.layout.body_weight
     for foot in "rl":
         s = stances(series, foot)[0]
@@ -184,7 +184,7 @@ def test_muscles_carry_most_of_the_support(series):
         loaded = grf > 0.2 * bw
         ml = series.group(foot, kind={"muscle", "ligament"})[w][loaded] / grf[loaded]
         lo, hi = np.percentile(ml, [10, 90])
-        assert lo >= 0.45 and hi <= 1.0, (foot, lo, hi)
+        assert lo >= 0.5 and hi <= 1.0, (foot, lo, hi)
 
 
 def test_gravity_window_before_foot_flat_excludes_the_foot_flat_frame(series):
