@@ -5,11 +5,14 @@ uses nothing else from this script. The bundled series were made by
 
     PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --heel-back -0.03 --direct \
         --x-out X7.npy                                                          # ~80 s
-    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py --w fx=20 --w fy=20 \
-        --cop-lead 0.045 --fx-peak 0.08 --fx-peak-at 0.12 --fx-split 0.45 --direct \
-        --init-x X7.npy --walk-out gait_support/data/optimized_walk.json      # ~45 s
+    O="--w fx=20 --w fy=20 --cop-lead 0.045 --fx-peak 0.08 --fx-peak-at 0.12 --fx-split 0.45"
+    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py $O --direct --init-x X7.npy \
+        --x-out X9.npy                                                          # ~45 s
+    PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py $O --direct --init-x X9.npy \
+        --set met_share=cop --walk-out gait_support/data/optimized_walk.json  # ~55 s
 
-(10 of 10 on today's model; remade, the series agree to 3e-8 rad). The default model changed in
+(10 of 10 on today's model; remade, the series agree to 6e-8 rad; X9, written with
+``--walk-out`` instead, also meets 10 with thinner margins). The default model changed in
 the ninth session: its heel points are 3 cm further back (so ``--heel-back 0.03`` in the notes
 below is today's ``--heel-back 0``, and their ``--heel-back 0`` today's ``-0.03``) and the toes'
 extension ligament is softer; the eighth session's numbers below were measured with the former
@@ -662,12 +665,14 @@ def pitch_from(F: Fourier, x, d: WalkDesign, sched_ph, stance):
     return pitch
 
 
-def write_series(F: Fourier, x, d: WalkDesign, path):
-    """The Fourier solution as a walk-series file (gait_support.walk_series.FourierWalk)."""
+def write_series(F: Fourier, x, d: WalkDesign, path, schedule):
+    """The Fourier solution as a walk-series file (gait_support.walk_series.FourierWalk);
+    ``schedule``: the WalkParameters set on the command line that the product's walk must share."""
     Cf, H = F.coeffs(x), F.H
     rate = np.zeros(F.n)
     rate[F.tx] = d.trans_sign[0] * d.v
-    fw = FourierWalk(d.model.coordinates, d.T, Cf[:, 1:H + 1], Cf[:, H + 1:], Cf[:, 0], rate)
+    fw = FourierWalk(d.model.coordinates, d.T, Cf[:, 1:H + 1], Cf[:, H + 1:], Cf[:, 0], rate,
+                     schedule)
     made_by = "PYTHONPATH=. .venv/bin/python benchmarks/optimized_walk.py " + " ".join(sys.argv[1:])
     Path(path).write_text(json.dumps(fw.to_dict(made_by), indent=1) + "\n")
     q = fw.evaluate(F.ts)[0]
@@ -744,7 +749,8 @@ def main():
             np.save(a.x_out, x)
     prob.report(x, f"optimized ({time.time() - t0:.0f} s)")
     if a.walk_out:
-        write_series(F, x, base, a.walk_out)
+        write_series(F, x, base, a.walk_out, {k: v for k, v in kw.items()
+                                               if not k.startswith("swing_")})
     prob.residuals(x)
     print("  loaded points off their targets by at most %.2e m" % prob.contact_max)
     ph = F.ts / base.T

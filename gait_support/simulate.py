@@ -8,54 +8,54 @@ same static optimization for all three (step 5 below). Deterministic: no random 
 **The optimized construction: the bundled walk** (``construction="optimized"``, the default;
 issue 9). The kinematics of one gait cycle are one Fourier series per coordinate (10 harmonics,
 the left side the right one half a cycle later), stored in ``gait_support/data/optimized_walk.json``
-and evaluated by :class:`~.walk_series.FourierWalk` (q̇, q̈ exact derivatives). They come from one
-least-squares optimization over the cycle, ``benchmarks/optimized_walk.py`` (the command that
-remade the file to 3e-8 rad is in its ``made_by`` field; ~2 min), whose targets on 110 times of
-the cycle are: every leg, pelvis and trunk angle near the normative curves of step 1; the stance
-feet's loaded points (this design's schedule) on their footprints and no point below the ground;
-and the whole body's momentum (Pinocchio's centroidal dynamics) giving the designed double-hump
-vertical GRF, a centre of pressure 4.5 cm ahead of the design's in early stance, a fore-aft GRF per
-foot that brakes to −0.08 BW at 0.12 of the stance and propels after 0.45 of it, and a 0.05 BW
-medial force. The first guess is the GRF-first construction; the optimization ran in two stages
-(without, then with the horizontal-force targets). 1.1 m/s, 1.1 s cycle only (another speed is
-refused). Measured on it (``summarize``, the actuators; right foot): vertical GRF peaks 1.19 /
-1.09 BW, valley 0.85 BW, at most 0.023 BW change per frame; pelvis residual RMS 0.46 % BW
-(largest: tilt 19 N m, tx 18 N); largest reserves hip flexion 46 N m, mtp 38, hip adduction 21;
-equations of motion to round-off. Stance knee 6° at heel strike, 7–18° from foot flat to heel
-off, 25° at 0.55 of the cycle (normative 4 / 19 / 5 / 21°); swing knee peak 62°. The loaded points
-are held by the optimization's contact rows, not exactly: within 0.57 mm of the ground while they
-carry more than 0.1 BW (a spring contact as the seed's sinks 4–12 mm under such loads), within
-1.6 mm as they unload (a metatarsal point at toe off), sliding at most 0.09 mm a frame under
-load (0.29 mm lightly loaded); swing points at most 0.17 mm below the ground. The decomposition's
-inertial term (Eq. 7) carries those accelerations (≤ 0.06 BW) and the contributions sum to the
-GRF to 2e-14 BW. Not normal: the toes extend to 65° at toe off (a person's 40–55°; the mtp
-ligament is soft enough for it, see the model's notes), the lumbar joint accelerates at up to
-78 rad/s² (a 1.3° ripple at the 8th harmonic that the optimization uses for its GRF and COP
-targets: penalizing high harmonics 100 times more lowers it to 65 and loses the first peak),
-the right foot's single-support braking is half a person's (the braking impulse moves into the
-first 0.05 of the stance), and at foot flat the dorsiflexors reach their maximum force, the ankle
-and mtp reserves taking up to 5 / 7 N m (the actuators' share of the support averages +0.16 BW
-over HS→CTO; bags/README.md has the phases).
+and evaluated by :class:`~.walk_series.FourierWalk` (q̇, q̈ exact derivatives). They come from a
+least-squares optimization over the cycle, ``benchmarks/optimized_walk.py`` (the commands that
+remade the file to 6e-8 rad are in its ``made_by`` field; three stages, ~3 min), whose targets on
+110 times of the cycle are: every leg, pelvis and trunk angle near the normative curves of step
+1; the stance feet's loaded points (this design's schedule, with the forefoot loaded from foot
+flat as the centre of pressure moves there: :data:`OPTIMIZED_PRESET`) on their footprints and no
+point below the ground; and the whole body's momentum (Pinocchio's centroidal dynamics) giving
+the designed double-hump vertical GRF, a centre of pressure 4.5 cm ahead of the design's in early
+stance, a fore-aft GRF per foot that brakes to −0.08 BW at 0.12 of the stance and propels after
+0.45 of it, and a 0.05 BW medial force. The first guess is the GRF-first construction. 1.1 m/s and
+a 1.1 s cycle only (another speed or schedule is refused). Measured on it (``summarize``, the
+actuators; right foot): vertical GRF peaks 1.19 / 1.09 BW, valley 0.84 BW, at most 0.023 BW change
+per frame; pelvis residual RMS 0.34 % BW; largest reserves hip flexion 46 N m, mtp 38, hip
+adduction 19; equations of motion to round-off. Stance knee 7° at heel strike, 7–18° from foot
+flat to heel off, 24° at 0.55 of the cycle (normative 4 / 19 / 5 / 21°); foot flat (the event)
+at 8 % of the cycle, before the other foot's toe off. The loaded points are held by the
+optimization's contact rows, not exactly: within 0.51 mm of the ground while they carry more than
+0.1 BW (a spring contact as the seed's sinks 4–12 mm under such loads), within 1.6 mm as they
+unload (a metatarsal point at toe off), sliding at most 0.06 mm a frame under load (0.28 mm
+lightly loaded); swing points at most 0.18 mm below the ground. The decomposition's inertial term
+(Eq. 7) carries those accelerations (≤ 0.08 BW) and the contributions sum to the GRF to 2e-14 BW.
+Not normal: the toes extend to 66° at toe off (a person's 40–55°; the mtp ligament is soft enough
+for it, see the model's notes), the lumbar joint accelerates at up to 74 rad/s² (a 1.2° 8th
+harmonic that the optimization uses for its GRF and COP targets), the right foot's single-support
+braking is half a person's (the braking impulse moves into the first 0.05 of the stance), and
+the dorsiflexors reach their maximum force before foot flat and around toe off, the ankle and mtp
+reserves taking the rest (the actuators' share of the support averages +0.09 BW over HS→CTO;
+bags/README.md has the phases).
 
 The seed's findings on it (``gait-support decompose bags/normal_walk.mcap -o x.mcap &&
 gait-support check-findings x.mcap``; right foot, the left the same): 10 of 10 — DF give most
-support before foot flat (0.42 BW mean); the first peak (1.19 BW) VAS 0.40, GMEDP 0.16, GMAX 0.16
-BW (GMEDA 0.13 next), 61 %; mid-stance GMED 0.28 + gravity 0.25 BW against VAS 0.17; SOL+GAS 87 % of
-the second peak; SOL/GAS 1.32 (SOL 0.41, GAS 0.31 BW over HO→TO); gravity ≤ 0.34 BW, 0.05 BW
-before foot flat and 0.04 after heel off; velocity forces mean −0.014 BW, largest 0.042;
-contralateral ≤ 13 % (ADD_l, mid-stance); muscles + ligaments 57–99 % (10th–90th percentile).
-The margins are thin: SOL/GAS 1.32 against the check's 1.3, contralateral 13 against 15 %, GMAX
-over GMEDA by 0.03 BW at the first peak (subject01's own margin is 0.01), muscles + ligaments 99
-against 100 %. Soleus over gastrocnemius is the force estimate's more than the walk's: per newton
-the two give nearly the same support in late stance (0.34 against 0.31 / 0.28 N/N), so at equal
-activations soleus gives 2.0 times gastrocnemius, the seed's ratio; static optimization activates
-gastrocnemius ~1.45 times soleus there (0.43 against 0.30) because the late-stance knee needs a
-flexor moment (−0.5 N·m/kg at half the stance; subject01 −0.4 to −0.7), and on subject01's walk it
-gives SOL/GAS 0.78. With the toes' former stiffer ligament the same kinematics met 9 (SOL/GAS 1.26,
-an 815 N m mtp reserve at toe off). Variants (numbers in bags/README.md): the same options from
-another start meet 8 (former ligament); made exact (``--refine``, loaded points within 16 µm) 9,
-the first peak lost (GMAX 0 N on the frame after foot flat); the toes held below 45–57° (weight ``mtp``) 8–9, the contralateral share
-rising to 14–29 %.
+support before foot flat (0.38 BW mean); the first peak (1.19 BW) VAS 0.31, GMAX 0.18, GMEDP 0.17
+BW (GMEDA 0.13 next), 55 %; mid-stance GMED 0.30 + gravity 0.28 BW against VAS 0.19; SOL+GAS 87 %
+of the second peak; SOL/GAS 1.38 (SOL 0.42, GAS 0.30 BW over HO→TO); gravity ≤ 0.34 BW, 0.05 BW
+before foot flat and 0.04 after heel off; velocity forces mean −0.016 BW, largest 0.044;
+contralateral ≤ 11 %; muscles + ligaments 63–99 % (10th–90th percentile). The margins: SOL/GAS
+1.38 against the check's 1.3, contralateral 11 against 15 %, GMAX over GMEDA by 0.05 BW at the
+first peak (subject01's own margin is 0.01), muscles + ligaments 99 against 100 %. Soleus over
+gastrocnemius is the force estimate's more than the walk's: per newton the two give nearly the
+same support in late stance (0.35 against 0.32 / 0.28 N/N), so at equal activations soleus gives
+2.0 times gastrocnemius, the seed's ratio; static optimization activates gastrocnemius ~1.4 times
+soleus there (0.43 against 0.30) because the late-stance knee needs a flexor moment (−0.5 N·m/kg at
+half the stance; subject01 −0.4 to −0.7), and on subject01's walk it gives SOL/GAS 0.78. Variants
+(numbers in bags/README.md): the forefoot's smooth share (the series bundled first, X9): 10 of
+10 with thinner margins; with the toes' former stiffer ligament X9 met 9 (SOL/GAS 1.26, an 815 N m
+mtp reserve at toe off); from another start 9; made exact (``--refine``, loaded points within
+16 µm of the ground) 8, the first peak lost (GMAX 0 N after foot flat; X9 made exact: 9); the
+toes held below 45–57° (weight ``mtp``, on X9) 8–9, the contralateral share rising to 14–29 %.
 
 **The GRF-first construction** (``construction="grf"``; the bundled walk until the ninth session).
 In what follows about it, "the bundled walk" means that walk, measured on the default model as it
@@ -1881,6 +1881,11 @@ class WalkDesign:
             raise WalkSeriesError(f"{path}: field 'period' {fw.T:g} s and pelvis_tx 'rate' "
                                   f"{fw.r[j]:g} m/s are this walk's only (asked for a cycle of "
                                   f"{self.T:g} s at {self.v:g} m/s)")
+        for k, v in fw.parameters.items():
+            if getattr(self.p, k, None) != v:
+                raise WalkSeriesError(f"{path}: field 'walk_parameters.{k}' is {v!r}, the walk "
+                                      f"asked for {getattr(self.p, k, None)!r} (the series hold "
+                                      f"only for the schedule they were optimized with)")
         N = self.p.grid
         self.ts = np.arange(N) * self.T / N
         self._mtp0()
@@ -2157,6 +2162,11 @@ KINEMATICS_PRESET = dict(construction="kinematics", speed=1.1, pelvis_tilt_offse
 #: the constructions, the bundled walk's first
 CONSTRUCTIONS = ("optimized", "grf", "kinematics")
 
+#: the optimized construction's settings: the schedule its series were optimized with (the
+#: series file records it, :meth:`WalkDesign._build_optimized` checks it): the forefoot takes
+#: load from foot flat as the centre of pressure moves there (``met_share`` "cop")
+OPTIMIZED_PRESET = dict(construction="optimized", met_share="cop")
+
 
 def walk_parameters(construction: str = "optimized",
                     speed: float | None = None) -> WalkParameters:
@@ -2164,7 +2174,7 @@ def walk_parameters(construction: str = "optimized",
     stored (1.1 m/s only); "grf"; "kinematics": :data:`KINEMATICS_PRESET`), with the speed (m/s)
     if given."""
     if construction == "optimized":
-        p = WalkParameters(construction="optimized")
+        p = WalkParameters(**OPTIMIZED_PRESET)
     elif construction == "grf":
         p = WalkParameters()
     elif construction == "kinematics":

@@ -28,7 +28,7 @@ class WalkSeriesError(InputError):
 class FourierWalk:
     """q(t), q̇(t), q̈(t) of every model coordinate from the series' coefficients."""
 
-    def __init__(self, coordinates, period: float, cos, sin, mean, rate):
+    def __init__(self, coordinates, period: float, cos, sin, mean, rate, parameters=None):
         self.coordinates = list(coordinates)
         self.T = float(period)
         self.A = np.asarray(cos, float)  # (n, H)
@@ -37,6 +37,8 @@ class FourierWalk:
         self.r = np.asarray(rate, float)  # (n,)
         self.H = self.A.shape[1]
         self.w = 2 * np.pi * np.arange(1, self.H + 1) / self.T
+        # the WalkParameters (other than the defaults) whose schedule the series were made for
+        self.parameters = dict(parameters or {})
 
     @classmethod
     def load(cls, path=DATA_FILE, coordinates=None) -> "FourierWalk":
@@ -50,6 +52,7 @@ class FourierWalk:
             T = float(spec["period"])
             H = int(spec["harmonics"])
             rows = spec["coordinates"]
+            params = dict(spec.get("walk_parameters", {}))
         except (KeyError, TypeError, ValueError) as e:
             raise WalkSeriesError(f"{path}: field {e} missing or not a number") from e
         names = list(rows) if coordinates is None else list(coordinates)
@@ -73,10 +76,11 @@ class FourierWalk:
             r.append(rt)
         if not T > 0:
             raise WalkSeriesError(f"{path}: field 'period' must be > 0, not {T}")
-        return cls(names, T, A, B, a0, r)
+        return cls(names, T, A, B, a0, r, params)
 
     def to_dict(self, made_by: str = "") -> dict:
         return {"made_by": made_by, "period": self.T, "harmonics": self.H,
+                "walk_parameters": self.parameters,
                 "coordinates": {c: {"mean": float(self.a0[j]), "rate": float(self.r[j]),
                                     "cos": self.A[j].tolist(), "sin": self.B[j].tolist()}
                                 for j, c in enumerate(self.coordinates)}}

@@ -1,8 +1,8 @@
 """The seed's hard facts on the bundled simulated walk (the optimized construction), decomposed
 by the batch tool, on both feet. The walk meets all ten statements; nine are asserted as they
-stand. The tenth, soleus about twice gastrocnemius, is met by static optimization's forces only
-just (1.32 against the check's 1.3) and is a property of the force estimate more than of the
-walk: what is asserted is the decomposition's side of it, the ratio at equal activations."""
+stand. The tenth, soleus about twice gastrocnemius, is met by static optimization's forces (1.38
+against the check's 1.3) but is a property of the force estimate more than of the walk: what is
+asserted is the decomposition's side of it, the ratio at equal activations."""
 import re
 from pathlib import Path
 
@@ -85,8 +85,8 @@ def test_gravity_small_when_the_foot_is_not_flat(series):
 
 
 def test_contralateral_muscles_give_at_most_15_percent(series):
-    """Seed §3: the other leg's muscles give at most ~15 % of a foot's vertical GRF (here ≤ 13 %,
-    the other leg's adductors in mid-stance; frames with the foot's GRF > 0.2 BW)."""
+    """Seed §3: the other leg's muscles give at most ~15 % of a foot's vertical GRF (here ≤ 11 %,
+    as the other foot leaves the ground; frames with the foot's GRF > 0.2 BW)."""
     bw = series.layout.body_weight
     for foot, other in (("r", "l"), ("l", "r")):
         s = stances(series, foot)[0]
@@ -104,8 +104,8 @@ def _by(series, foot):
 def test_hip_and_knee_extensors_make_the_first_peak(series):
     """Seed §3 (and the consensus it cites: hip and knee extensors support early stance): at the
     first GRF peak gluteus maximus, vasti and posterior gluteus medius give at least 40 % of the
-    GRF (here 61 %), the vasti are the largest group and gluteus maximus is in the top three
-    (VAS 0.40, GMEDP 0.16, GMAX 0.16 BW; next GMEDA 0.13: a thin margin, as subject01's own, 0.01
+    GRF (here 55 %), the vasti are the largest group and gluteus maximus is in the top three
+    (VAS 0.31, GMAX 0.18, GMEDP 0.17 BW; next GMEDA 0.13: a thin margin, as subject01's own, 0.01
     BW, is)."""
     from gait_support.findings import _events_of
     from gait_support.summary import MAJOR
@@ -123,8 +123,8 @@ def test_hip_and_knee_extensors_make_the_first_peak(series):
 
 def test_gluteus_medius_with_gravity_carry_mid_stance(series):
     """Seed §3: from contralateral toe off to heel off gluteus medius (anterior + posterior) is the
-    largest muscle group and with gravity carries more than half the foot's GRF (here GMED 0.28 +
-    gravity 0.25 BW; next VAS 0.17 BW, with the knee at 7–18°)."""
+    largest muscle group and with gravity carries more than half the foot's GRF (here GMED 0.30 +
+    gravity 0.28 BW; next VAS 0.19 BW, with the knee at 7–18°)."""
     from gait_support.findings import _events_of
     from gait_support.summary import MAJOR
     bw = series.layout.body_weight
@@ -151,10 +151,10 @@ def test_plantarflexors_make_the_second_peak(series):
 
 def test_soleus_gives_twice_gastrocnemius_at_equal_activation(series):
     """Seed §3: in late stance soleus gives about twice gastrocnemius' support. Per newton the two
-    are near (HO→TO: soleus 0.34, the gastrocnemii 0.31 / 0.28 N/N of vertical GRF), so at equal
+    are near (HO→TO: soleus 0.35, the gastrocnemii 0.32 / 0.28 N/N of vertical GRF), so at equal
     activations (forces ∝ F_max: 2839 against 1113 + 488 N) soleus gives 2.0 times
-    gastrocnemius — the seed's ratio. The walk's own ratio (1.32) is its static optimization's:
-    it activates gastrocnemius ~1.45 times soleus there (0.43 against 0.30), the late-stance
+    gastrocnemius — the seed's ratio. The walk's own ratio (1.38) is its static optimization's:
+    it activates gastrocnemius ~1.4 times soleus there (0.43 against 0.30), the late-stance
     knee's flexor moment being one gastrocnemius also serves."""
     from gait_support.findings import _events_of
     model = load_model("default")
@@ -174,7 +174,7 @@ def test_soleus_gives_twice_gastrocnemius_at_equal_activation(series):
 def test_muscles_carry_most_of_the_support(series):
     """Seed §3: muscles (with ligaments) give most of the vertical GRF in stance (50–95 %).
     Asserted over the 10th to 90th percentile of the loaded stance frames: at least the seed's
-    50 % (here 57 %: gravity's 0.34 BW in mid-stance) and at most the findings line's 100 % (here
+    50 % (here 63 %: gravity's 0.34 BW in mid-stance) and at most the findings line's 100 % (here
     99 %, a thin margin; median 91 %)."""
     bw = series.layout.body_weight
     for foot in "rl":

@@ -119,7 +119,7 @@ def test_accelerations_bounded(model, walk):
     """No spikes: pelvis translations < 15 m/s² and pelvis/trunk rotations < 30 rad/s² (the
     optimized walk's trunk: < 100, see below); leg joints below 600 rad/s² (a guard against spikes:
     the GRF-first swing join just before heel strike reaches 442 rad/s² at the knee, the optimized
-    walk's toes 475 at toe off; the physiological goal of ~150 rad/s² is the xfail below)."""
+    walk's toes 480 at toe off; the physiological goal of ~150 rad/s² is the xfail below)."""
     _, p, states = walk
     qdd = np.abs(np.array([s.qdd for s in states]))
     names = model.coordinates
@@ -127,14 +127,14 @@ def test_accelerations_bounded(model, walk):
     trunk = [i for i, n in enumerate(names) if n.startswith(("pelvis_", "lumbar_")) and i not in trans]
     legs = [i for i in range(model.n) if i not in trans and i not in trunk]
     assert qdd[:, trans].max() < 15.0
-    # the optimized walk's trunk: up to 78 rad/s² (lumbar extension), its 8th harmonic 1.3°
+    # the optimized walk's trunk: up to 74 rad/s² (lumbar extension), its 8th harmonic 1.2°
     assert qdd[:, trunk].max() < (100.0 if p.construction == "optimized" else 30.0)
     assert qdd[:, legs].max() < 600.0
 
 
 @pytest.mark.xfail(reason="GRF-first: the swing joins just before heel strike (knee 442, ankle "
                           "339 rad/s²) and after toe off (hip 175) exceed it (see the module "
-                          "docstring); optimized: the toes at toe off (475), knee 152",
+                          "docstring); optimized: the toes at toe off (480), knee 151",
                    strict=True)
 def test_accelerations_physiological(model, walk):
     _, _, states = walk
@@ -144,9 +144,9 @@ def test_accelerations_physiological(model, walk):
 
 def test_stance_feet_on_the_ground(model, walk):
     """Loaded points are on the ground (z = 0) and do not slip; no point is far below it. The
-    optimized walk's are held by the optimization's contact rows, not exactly: within 0.6 mm of
+    optimized walk's are held by the optimization's contact rows, not exactly: within 0.51 mm of
     the ground while they carry more than 0.1 BW (a spring contact as the seed's sinks 4–12 mm),
-    within 1.6 mm as they unload, sliding at most 0.1 mm a frame under load."""
+    within 1.6 mm as they unload, sliding at most 0.06 mm a frame under load."""
     _, p, states = walk
     pos = np.array([s.contact_positions for s in states])
     f = np.array([s.contact_forces for s in states])
@@ -309,9 +309,14 @@ def test_a_bad_walk_series_file_names_the_file_and_field(model, tmp_path):
         d = WalkDesign(model, walk_parameters("optimized"))
         with pytest.raises(WalkSeriesError, match=re.escape(str(f)) + ".*" + re.escape(field)):
             d._build_optimized(f)
-    # the stored walk is 1.1 m/s only: another speed is refused, naming the file
+    # the stored walk is 1.1 m/s only: another speed is refused, naming the file; so is another
+    # loaded-point schedule than the one the series were optimized with
     with pytest.raises(WalkSeriesError, match=re.escape(str(DATA_FILE)) + ".*rate"):
         WalkDesign(model, walk_parameters("optimized", speed=1.3)).build()
+    from dataclasses import replace
+    other = replace(walk_parameters("optimized"), met_share="smooth")
+    with pytest.raises(WalkSeriesError, match=re.escape(str(DATA_FILE)) + ".*walk_parameters"):
+        WalkDesign(model, other).build()
 
 
 def test_kinematics_construction_keeps_the_physics(model):
