@@ -291,7 +291,7 @@ def test_optimized_walk_has_a_normal_stance_knee(model, walk):
     if p.construction == "optimized":
         assert 3.0 < knee.min() and knee.max() < 22.0
     else:
-        assert knee.min() > 22.0  # the crouch documented in the module docstring
+        assert knee.min() > 22.0  # the crouch the README and the module docstring state
 
 
 def test_a_bad_walk_series_file_names_the_file_and_field(model, tmp_path):
